@@ -62,9 +62,12 @@ def save_wisdom(path: Path) -> None:
 class VectorFFT:
     """Batched real FFT over the spatial axes of arrays shaped ``(c, n, ..., n)``.
 
-    ``physical`` (real, ``(c, n, ..., n)``) and ``spectral`` (complex, last axis n//2 + 1) are
-    the buffers the plans work on: fill ``physical``, call :meth:`forward`, work on
-    ``spectral`` in place, then :meth:`backward` into any aligned array of the physical shape.
+    ``spectral`` (complex, last axis n//2 + 1) is the buffer the plans work on, and
+    ``physical`` (real, ``(c, n, ..., n)``) is a view of the same memory: fill ``physical``,
+    call :meth:`forward` (in place: the spectrum overwrites it), work on ``spectral`` in place,
+    then :meth:`backward` into any aligned array of the physical shape. ``physical`` is the
+    padded layout of an in-place real FFT, grid lines ``row = 2 (n//2 + 1)`` doubles apart (not
+    C-contiguous): one buffer instead of two keeps a 2D n = 256 step's arrays in the L2 cache.
     The backward transform destroys ``spectral`` (FFTW's c2r always may).
     """
 
@@ -77,8 +80,9 @@ class VectorFFT:
         self.shape = shape
         self.spectral_shape = shape[:-1] + (shape[-1] // 2 + 1,)
         self.size = math.prod(shape[1:])  # points per component: the 1/N^d of the inverse
-        self.physical = pyfftw.empty_aligned(shape, dtype=np.float64)
         self.spectral = pyfftw.empty_aligned(self.spectral_shape, dtype=np.complex128)
+        self.physical = self.spectral.view(np.float64)[..., :shape[-1]]
+        self.row = 2 * self.spectral_shape[-1]
         axes = tuple(range(1, len(shape)))
         self._threads = int(threads)
         path = wisdom_path()
@@ -87,7 +91,7 @@ class VectorFFT:
         # Planning with FFTW_MEASURE scribbles over both buffers: done here, before any data.
         self._forward = pyfftw.FFTW(self.physical, self.spectral, axes=axes, direction="FFTW_FORWARD",
                                     flags=(planner_effort,), threads=int(threads))
-        self._backward = pyfftw.FFTW(self.spectral, self.physical, axes=axes, direction="FFTW_BACKWARD",
+        self._backward = pyfftw.FFTW(self.spectral, self.empty_physical(), axes=axes, direction="FFTW_BACKWARD",
                                      flags=(planner_effort, "FFTW_DESTROY_INPUT"), threads=int(threads))
         # Also when the cache has no file yet: this process may hold the wisdom already.
         if pyfftw.export_wisdom() != known or not path.exists():

@@ -113,7 +113,7 @@ line(const int D, const int STAG, const int HAS_F, const int HAS_NB, const int H
     for (long k = 1; k < n - 1; k++) BODY(IN, k)
 }
 
-#define LINE(D, S, F, NB, ADV) line(D, S, F, NB, ADV, out + L * n, n, N, &R, used, nused, a_v, c_nb, c_f, c_adv)
+#define LINE(D, S, F, NB, ADV) line(D, S, F, NB, ADV, out + L * nrow, n, Nout, &R, used, nused, a_v, c_nb, c_f, c_adv)
 /* Two specialisations per (D, scheme): substep 1 (no neighbour sum) and the general body, which
  * serves every other call with zero coefficients (see fsi_rhs). */
 #define DISPATCH(D, S)                                                                           \
@@ -130,13 +130,15 @@ line(const int D, const int STAG, const int HAS_F, const int HAS_NB, const int H
  *   F_ij(x) = w_j(x) + w_j(x + e_s),   s = j (collocated) or s = i (staggered).
  *
  * Terms whose coefficient is 0 are skipped (their arrays may then be NULL). out must not
- * overlap u, w or f. */
-CLONES void fsi_rhs(int d, long n, int staggered, double *out, const double *u, const double *w,
+ * overlap u, w or f. Its grid lines are nrow >= n doubles apart (n + 2: the padded layout of
+ * an in-place real FFT, which writes the spectrum over the right-hand side); the inputs are
+ * dense. */
+CLONES void fsi_rhs(int d, long n, int staggered, double *out, long nrow, const double *u, const double *w,
              const double *f, double a_v, double c_nb, double c_f, double c_adv)
 {
     long N = 1;
     for (int q = 0; q < d; q++) N *= n;
-    long lines = N / n;
+    long lines = N / n, Nout = lines * nrow;
     /* A missing array is read as u with a zero coefficient (diagnostics only: the step passes
      * all three). */
     if (!w || c_adv == 0.0) w = u, c_adv = 0.0;

@@ -87,7 +87,7 @@ def _load(source: bytes, main: Path, prefix: str) -> ctypes.CDLL:
 def library() -> ctypes.CDLL:
     """The loaded kernels (built on first use in a process, or taken from the cache)."""
     lib = _load(SOURCE.read_bytes(), SOURCE, "native")
-    lib.fsi_rhs.argtypes = [_c.c_int, _c.c_long, _c.c_int, _ptr, _ptr, _ptr, _ptr,
+    lib.fsi_rhs.argtypes = [_c.c_int, _c.c_long, _c.c_int, _ptr, _c.c_long, _ptr, _ptr, _ptr,
                             _c.c_double, _c.c_double, _c.c_double, _c.c_double]
     lib.fsi_rhs.restype = None
     lib.fsi_solve_project.argtypes = [_c.c_int, _c.c_long, _ptr, _ptr, _c.c_double, _c.c_double]
@@ -122,7 +122,7 @@ def rhs(out, u, w, f, a_v, c_nb, c_f, c_adv, staggered):
     s = i (staggered) or j (collocated); see ``native.c``. All vector grid arrays (dim, n, ..., n),
     float64, C-contiguous, out overlapping none of the others; w and f may be None when their
     coefficient is 0."""
-    library().fsi_rhs(out.ndim - 1, out.shape[-1], int(staggered), _address(out), _address(u),
+    library().fsi_rhs(out.ndim - 1, out.shape[-1], int(staggered), _address(out), out.shape[-1], _address(u),
                       _address(w), _address(f), a_v, c_nb, c_f, c_adv)
     return out
 

@@ -22,6 +22,7 @@ CLONES void fsi_rhs_slab(int d, long n, long m0, int staggered, double *out, con
     long row = per_row * n;          /* elements per row of axis 0 */
     long N = m0 * row, Nin = (m0 + 2) * row;
     long lines = m0 * per_row;
+    long nrow = n, Nout = N; /* dense output lines (native.c's LINE reads these) */
     if (!w || c_adv == 0.0) w = u, c_adv = 0.0;
     int f_is_u = (!f || c_f == 0.0);
     if (f_is_u) c_f = 0.0;

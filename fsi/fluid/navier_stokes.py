@@ -124,7 +124,7 @@ class NavierStokes:
         # a step passes only its inputs' addresses (see native.rhs, native.solve_project).
         lib = native.library()
         self._rhs = functools.partial(lib.fsi_rhs, grid.dim, grid.n, int(self.ops.staggered),
-                                      self._fft.physical.ctypes.data)
+                                      self._fft.physical.ctypes.data, self._fft.row)
         self._solve = functools.partial(lib.fsi_solve_project, grid.dim, grid.n,
                                         self._fft.spectral.ctypes.data, self._sym.ctypes.data)
         self._p_half = self._v_half.ctypes.data
