@@ -3,7 +3,7 @@
 E/E0 at t = 0.28 ms for n = 32, 64, 128, 256 with dt proportional to h (auto), for the
 smooth ellipse variant, by scheme; the successive differences and the order they fit.
 Run: python benchmarks/study_convergence.py [--scheme collocated|staggered] [--kernel K]
-     [--initial ellipse|seed] [--n 32 64 128 256] [--t 0.28e-3]
+     [--initial ellipse|seed] [--n 32 64 128 256] [--t 0.28e-3] [--set section.key=value ...]
 (n = 256 takes several minutes.)
 """
 
@@ -26,15 +26,17 @@ def main():
     ap.add_argument("--initial", default="ellipse")
     ap.add_argument("--n", type=int, nargs="+", default=[32, 64, 128, 256])
     ap.add_argument("--t", type=float, default=0.28e-3)
+    ap.add_argument("--set", action="append", default=[], help="a case override, as for fsi run")
     args = ap.parse_args()
     kernel = args.kernel or ("peskin4" if args.scheme == "collocated" else "cbs54")
-    print(f"case I, {args.initial} variant, {args.scheme} scheme, kernel {kernel}: E/E0 at t = {args.t * 1e3} ms")
+    print(f"case I, {args.initial} variant, {args.scheme} scheme, kernel {kernel}: E/E0 at t = {args.t * 1e3} ms"
+          + (f"; {' '.join(args.set)}" if args.set else ""))
     print(f"{'n':>5}{'E/E0':>10}{'difference':>12}{'area drift':>12}{'wall (s)':>10}")
     ratios = []
     for n in args.n:
         data = cfg.apply_overrides(collagen.case_data(collagen.TABLE1[0]), [
             f"fluid.n={n}", f"fluid.scheme={args.scheme}", f"ib.kernel={kernel}", f"solid.initial={args.initial}",
-            f"time.t_end={args.t * 1.01}", "output.fields=false", "output.snapshot_times=[]"])
+            f"time.t_end={args.t * 1.01}", "output.fields=false", "output.snapshot_times=[]"] + args.set)
         with tempfile.TemporaryDirectory() as out:
             t0 = time.perf_counter()
             run_case(cfg.case_from_dict(data), out)

@@ -173,16 +173,24 @@ class SolidConfig(_Section):
 
 @dataclass(frozen=True)
 class IBConfig(_Section):
-    """The bridge: Peskin's regularised delta function, and the leak guard: a run stops when
-    neighbouring markers are more than ``max_marker_gap`` grid spacings apart (or twice their
-    initial gap, where the pre-deformation opened one)."""
+    """The bridge: Peskin's regularised delta function; facet sampling: boundary facets longer
+    than ``sample_spacing`` grid spacings get bridge points that close the gap (fsi.ib.sampling;
+    0: none); and the leak guard: a run stops when neighbouring markers are more than
+    ``max_marker_gap`` grid spacings apart (or twice their initial gap, where the
+    pre-deformation opened one)."""
 
     SECTION = "ib"
     kernel: str = "peskin4"
     max_marker_gap: float = 1.0
+    # 3/4 h: above the meshes' own boundary spacing (h/2 by default, facets up to ~0.6 h), so only
+    # facets the deformation stretched are sampled (measured: the seed's jump facets).
+    sample_spacing: float = 0.75
 
     def validate(self):
         _check(self.kernel in KERNELS, self.SECTION, "kernel", self.kernel, f"one of {KERNELS} is allowed")
+        _check(self.sample_spacing >= 0, self.SECTION, "sample_spacing", self.sample_spacing,
+               "0 (no facet sampling) or a positive distance in grid spacings h: boundary facets longer "
+               "than it get bridge points")
         _check(self.max_marker_gap > 0, self.SECTION, "max_marker_gap", self.max_marker_gap,
                "a positive distance in grid spacings h: neighbouring markers further apart stop the run")
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fsi.ib import Markers
+from fsi.ib import Markers, sampling
 
 
 def _distributed(fluid) -> bool:
@@ -42,7 +42,8 @@ class CoupledSolver:
     the max speed are reduced over the ranks. Otherwise, the serial NavierStokes and Markers.
     """
 
-    def __init__(self, fluid, structure, kernel: str, v0=None, X0=None, t0: float = 0.0, step0: int = 0):
+    def __init__(self, fluid, structure, kernel: str, v0=None, X0=None, t0: float = 0.0, step0: int = 0,
+                 sample_spacing: float | None = None):
         self.fluid = fluid
         self.grid = fluid.grid
         self.structure = structure
@@ -53,11 +54,16 @@ class CoupledSolver:
         if self.comm is not None:
             from fsi.ib.distributed import DistributedMarkers
 
-            self._bridge = lambda X: DistributedMarkers(fluid, X, kernel=kernel, layout=self.layout)
+            make = lambda X: DistributedMarkers(fluid, X, kernel=kernel, layout=self.layout)  # noqa: E731
             shape = fluid.local_vector_shape
         else:
-            self._bridge = lambda X: Markers(self.grid, X, kernel=kernel, layout=self.layout)
+            make = lambda X: Markers(self.grid, X, kernel=kernel, layout=self.layout)  # noqa: E731
             shape = self.grid.vector_shape
+        # A structure with facets (``structure.facets``) gets bridge points on those longer than
+        # sample_spacing (fsi.ib.sampling); the others, and every facet when it is None, none.
+        facets = getattr(structure, "facets", None)
+        self.sample_spacing = sample_spacing
+        self._bridge = lambda X: sampling.bridge(make, X, facets, sample_spacing)
         self.v = np.zeros(shape) if v0 is None else np.array(v0, dtype=float)
         if self.v.shape != shape:
             raise ValueError(f"v0 has shape {self.v.shape}, expected {shape}")

@@ -209,7 +209,8 @@ class Run:
         # The seed's pre-deformation opens gaps at its jumps (about 1.5 h at n = 128), which
         # its first steps widen a little: the guard allows each pair max(h, 2 x its initial gap).
         self.max_gap = np.maximum(case.ib.max_marker_gap * self.grid.h, 2 * self._gaps(X0))
-        self.solver = CoupledSolver(self.ns, self.structure, case.ib.kernel, X0=X0)
+        spacing = case.ib.sample_spacing * self.grid.h if case.ib.sample_spacing > 0 else None
+        self.solver = CoupledSolver(self.ns, self.structure, case.ib.kernel, X0=X0, sample_spacing=spacing)
         self.dissipated = 0.0
         self.rows = 0  # data rows in series.csv
         self.snapshots = 0

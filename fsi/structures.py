@@ -67,6 +67,7 @@ class FESolid:
     def __init__(self, solid):
         self.solid = solid
         self.reference_positions = np.asarray(solid.boundary_points, dtype=float)
+        self.facets = solid.boundary_facets  # the bridge samples the long ones (fsi.ib.sampling)
 
     def forces(self, X: np.ndarray) -> np.ndarray:
         return self.solid.solve(X - self.reference_positions)

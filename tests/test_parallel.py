@@ -33,6 +33,17 @@ CASES = {
     "collagen-2d-staggered": lambda: cfg.case_from_dict(cfg.apply_overrides(
         collagen.case_data(collagen.TABLE1[0], quick=True),
         ["fluid.n=32", "time.t_end=0.04e-3", "output.fields=false", "fluid.scheme=staggered", "ib.kernel=cbs43"])),
+    # Facet sampling on every rank alike (the facets gathered from the distributed mesh): a
+    # spacing below the mesh's own, so that most facets carry bridge points.
+    "collagen-2d-sampled": lambda: cfg.case_from_dict(cfg.apply_overrides(
+        collagen.case_data(collagen.TABLE1[0], quick=True),
+        ["fluid.n=32", "time.t_end=0.04e-3", "output.fields=false", "fluid.scheme=staggered", "ib.kernel=cbs43",
+         "ib.sample_spacing=0.3"])),
+    "ball-3d-sampled": lambda: cfg.case_from_dict({
+        "name": "ball", "fluid": {"n": 16, "dim": 3, "density": 1.0, "viscosity": 0.01},
+        "solid": {"shape": "ball", "centre": [0.5, 0.5, 0.5], "initial": "ellipse", "spacing": 0.7},
+        "ib": {"sample_spacing": 0.5},
+        "time": {"t_end": 0.02e-3}, "output": {"fields": False, "snapshot_times": []}}),
     "ball-3d": lambda: cfg.case_from_dict({
         "name": "ball", "fluid": {"n": 16, "dim": 3, "density": 1.0, "viscosity": 0.01},
         "solid": {"shape": "ball", "centre": [0.5, 0.5, 0.5], "initial": "ellipse", "spacing": 0.7},

@@ -22,12 +22,15 @@ from fsi.studies import collagen
 STAGGERED_KERNEL = "cbs54"  # the study's choice (fsi.studies.collagen.SCHEMES)
 
 
-def case(n=64, t_end=0.3e-3, scheme="staggered", kernel=None, name="I", snapshots=(), **solid):
+def case(n=64, t_end=0.3e-3, scheme="staggered", kernel=None, name="I", snapshots=(), sample_spacing=None,
+         **solid):
     """Collagen case ``name`` on the given scheme (kernel: peskin4 collocated, cbs54 staggered)."""
     kernel = kernel or (STAGGERED_KERNEL if scheme == "staggered" else "peskin4")
     data = collagen.case_data(next(s for s in collagen.TABLE1 if s.case == name))
     data["fluid"].update(n=n, scheme=scheme)
     data["ib"]["kernel"] = kernel
+    if sample_spacing is not None:
+        data["ib"]["sample_spacing"] = sample_spacing
     data["solid"].update(solid)
     data["time"]["t_end"] = t_end
     data["output"] = {"fields": False, "snapshot_times": list(snapshots), "checkpoint_every": 0}
@@ -135,16 +138,21 @@ def test_seed_area_drift_ci(tmp_path_factory):
 
 @pytest.mark.slow
 def test_seed_area_drift_1ms(tmp_path_factory):
-    """The seed case over 1 ms at n = 128: the staggered scheme leaks at least 100x less than the
-    collocated one. (The issue's absolute bound, <= 0.05% and falling with n, is not met:
-    measured max |drift| 0.023 / 0.038 / 0.055% at n = 32 / 64 / 128. The seed's jump opens
-    gaps of about 1.5 h between neighbouring markers, which let fluid through whatever the
-    scheme; the smooth ellipse variant meets its bound below.)"""
-    stag = float(np.max(np.abs(run_to_end(tmp_path_factory, 128, 1e-3)[0]["area_drift"])))
+    """The seed case over 1 ms (issue 6): max |area drift| <= 0.05% at n = 128 and smaller than
+    at n = 64, with the staggered scheme and the C^2 composite kernel; at least 100x below the
+    collocated scheme. The seed's jump stretches four boundary facets to ~0.9 h (n = 64) and
+    ~1.8 h (n = 128); facet sampling (ib.sample_spacing = 0.75, the default) puts bridge points
+    on them. Without it the drift grew with n (measured 0.038 / 0.055%), which the test prints
+    for the record."""
+    d = {n: float(np.max(np.abs(run_to_end(tmp_path_factory, n, 1e-3)[0]["area_drift"]))) for n in (64, 128)}
+    bare = {n: drift(tmp_path_factory, n=n, t_end=1e-3, sample_spacing=0.0) for n in (64, 128)}
     col = float(np.max(np.abs(run_to_end(tmp_path_factory, 128, 1e-3, scheme="collocated")[0]["area_drift"])))
-    text = f"seed case I, 1 ms, n = 128: max |area drift| staggered {stag * 100:.4f}%, collocated {col * 100:.3f}%"
+    text = (f"seed case I, 1 ms, max |area drift| staggered/{STAGGERED_KERNEL}: n = 64 {d[64] * 100:.4f}%, "
+            f"n = 128 {d[128] * 100:.4f}% (without facet sampling {bare[64] * 100:.4f}% / {bare[128] * 100:.4f}%); "
+            f"collocated n = 128 {col * 100:.3f}%")
     print(text)
-    assert stag * 100 < col, text
+    assert d[128] <= 5e-4 and d[128] < d[64], text
+    assert d[128] * 100 < col, text
 
 
 @pytest.mark.slow

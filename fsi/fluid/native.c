@@ -193,21 +193,18 @@ CLONES void fsi_rhs(int d, long n, int staggered, double *out, long nrow, const 
     }
 }
 
-/* In place on the spectral array U (d components), mode by mode:
- *
- *   a = scale / (1 - q lambda(k)),   lambda(k) = sum_j lam_j(k_j),
- *   U_j <- a (U_j - conj(D_j) (D . U) / |D|^2),   D_j(k) = D_j(k_j) complex,
- *
- * i.e. U <- P A^{-1} U with P the orthogonal projection onto fields with D . U = 0; where
- * |D|^2 = 0 no pressure acts and U <- a U. sym is (d, 3, n): per axis the rows Re D_j, Im D_j,
- * lam_j over that axis' wavenumber indices (the last axis uses its first n/2 + 1 entries). */
-CLONES void fsi_solve_project(int d, long n, double *U, const double *sym, double q, double scale)
+/* The per-mode factors of the solve, for lines of the spectral array (the last axis' n/2 + 1
+ * entries each): ag[2 m] = a = scale / (1 - q lambda(k)), ag[2 m + 1] = g = a / |D|^2 (0 where
+ * D = 0), with lambda(k) = sum_j lam_j(k_j), |D|^2 = sum_j |D_j(k_j)|^2. sym is (d, 3, n): per
+ * axis the rows Re D_j, Im D_j, lam_j over that axis' wavenumber indices (the last axis uses
+ * its first n/2 + 1 entries). They depend on dt only through q: a stepper computes them once
+ * per time step size, and its solves then divide nothing (two divisions a mode were a third
+ * of the solve's time). */
+CLONES void fsi_solve_factors(int d, long n, const double *sym, double q, double scale, double *ag)
 {
     long nl = n / 2 + 1;
     long lines = (d == 2) ? n : n * n;
-    long M = lines * nl; /* complex entries per component */
     const double *Lr = sym + (d - 1) * 3 * n, *Li = Lr + n, *Ll = Lr + 2 * n;
-    double a[nl], g[nl]; /* per line: the solve's factor and 1/|D|^2 (0 where D = 0) */
     for (long L = 0; L < lines; L++) {
         long k0 = (d == 2) ? L : L / n, k1 = (d == 2) ? 0 : L % n;
         double r0 = sym[0 * n + k0], i0 = sym[1 * n + k0], l0 = sym[2 * n + k0];
@@ -218,37 +215,64 @@ CLONES void fsi_solve_project(int d, long n, double *U, const double *sym, doubl
             l1 = sym[5 * n + k1];
         }
         double lead2 = r0 * r0 + i0 * i0 + r1 * r1 + i1 * i1, lead_l = l0 + l1;
+        double *out = ag + 2 * L * nl;
         for (long k = 0; k < nl; k++) {
             double s2 = lead2 + Lr[k] * Lr[k] + Li[k] * Li[k];
-            a[k] = scale / (1.0 - q * (lead_l + Ll[k]));
-            g[k] = (s2 > 0.0) ? a[k] / s2 : 0.0;
+            double a = scale / (1.0 - q * (lead_l + Ll[k]));
+            out[2 * k] = a;
+            out[2 * k + 1] = (s2 > 0.0) ? a / s2 : 0.0;
         }
+    }
+}
+
+/* In place on the spectral array U (d components), mode by mode, with the factors of
+ * fsi_solve_factors:
+ *
+ *   U_j <- a (U_j - conj(D_j) (D . U) / |D|^2),   D_j(k) = D_j(k_j) complex,
+ *
+ * i.e. U <- P A^{-1} U (A = 1 - q L_h) with P the orthogonal projection onto fields with
+ * D . U = 0; where |D|^2 = 0 no pressure acts and U <- a U. */
+CLONES void fsi_solve_project(int d, long n, double *U, const double *sym, const double *ag)
+{
+    long nl = n / 2 + 1;
+    long lines = (d == 2) ? n : n * n;
+    long M = lines * nl; /* complex entries per component */
+    const double *Lr = sym + (d - 1) * 3 * n, *Li = Lr + n;
+    for (long L = 0; L < lines; L++) {
+        long k0 = (d == 2) ? L : L / n, k1 = (d == 2) ? 0 : L % n;
+        double r0 = sym[0 * n + k0], i0 = sym[1 * n + k0];
+        double r1 = 0.0, i1 = 0.0;
+        if (d == 3) {
+            r1 = sym[3 * n + k1];
+            i1 = sym[4 * n + k1];
+        }
+        const double *f = ag + 2 * L * nl;
         double *u0 = U + 2 * (L * nl), *u1 = u0 + 2 * M, *u2 = u1 + 2 * M;
         /* t = (D . U) a/|D|^2, then U_j <- a U_j - conj(D_j) t */
         if (d == 2) {
             for (long k = 0; k < nl; k++) {
-                double rl = Lr[k], il = Li[k];
+                double rl = Lr[k], il = Li[k], a = f[2 * k], g = f[2 * k + 1];
                 double xr = u0[2 * k], xi = u0[2 * k + 1], yr = u1[2 * k], yi = u1[2 * k + 1];
-                double tr = (r0 * xr - i0 * xi + rl * yr - il * yi) * g[k];
-                double ti = (r0 * xi + i0 * xr + rl * yi + il * yr) * g[k];
-                u0[2 * k] = a[k] * xr - (r0 * tr + i0 * ti);
-                u0[2 * k + 1] = a[k] * xi - (r0 * ti - i0 * tr);
-                u1[2 * k] = a[k] * yr - (rl * tr + il * ti);
-                u1[2 * k + 1] = a[k] * yi - (rl * ti - il * tr);
+                double tr = (r0 * xr - i0 * xi + rl * yr - il * yi) * g;
+                double ti = (r0 * xi + i0 * xr + rl * yi + il * yr) * g;
+                u0[2 * k] = a * xr - (r0 * tr + i0 * ti);
+                u0[2 * k + 1] = a * xi - (r0 * ti - i0 * tr);
+                u1[2 * k] = a * yr - (rl * tr + il * ti);
+                u1[2 * k + 1] = a * yi - (rl * ti - il * tr);
             }
         } else {
             for (long k = 0; k < nl; k++) {
-                double rl = Lr[k], il = Li[k];
+                double rl = Lr[k], il = Li[k], a = f[2 * k], g = f[2 * k + 1];
                 double xr = u0[2 * k], xi = u0[2 * k + 1], yr = u1[2 * k], yi = u1[2 * k + 1];
                 double zr = u2[2 * k], zi = u2[2 * k + 1];
-                double tr = (r0 * xr - i0 * xi + r1 * yr - i1 * yi + rl * zr - il * zi) * g[k];
-                double ti = (r0 * xi + i0 * xr + r1 * yi + i1 * yr + rl * zi + il * zr) * g[k];
-                u0[2 * k] = a[k] * xr - (r0 * tr + i0 * ti);
-                u0[2 * k + 1] = a[k] * xi - (r0 * ti - i0 * tr);
-                u1[2 * k] = a[k] * yr - (r1 * tr + i1 * ti);
-                u1[2 * k + 1] = a[k] * yi - (r1 * ti - i1 * tr);
-                u2[2 * k] = a[k] * zr - (rl * tr + il * ti);
-                u2[2 * k + 1] = a[k] * zi - (rl * ti - il * tr);
+                double tr = (r0 * xr - i0 * xi + r1 * yr - i1 * yi + rl * zr - il * zi) * g;
+                double ti = (r0 * xi + i0 * xr + r1 * yi + i1 * yr + rl * zi + il * zr) * g;
+                u0[2 * k] = a * xr - (r0 * tr + i0 * ti);
+                u0[2 * k + 1] = a * xi - (r0 * ti - i0 * tr);
+                u1[2 * k] = a * yr - (r1 * tr + i1 * ti);
+                u1[2 * k + 1] = a * yi - (r1 * ti - i1 * tr);
+                u2[2 * k] = a * zr - (rl * tr + il * ti);
+                u2[2 * k + 1] = a * zi - (rl * ti - il * tr);
             }
         }
     }

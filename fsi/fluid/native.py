@@ -90,7 +90,9 @@ def library() -> ctypes.CDLL:
     lib.fsi_rhs.argtypes = [_c.c_int, _c.c_long, _c.c_int, _ptr, _c.c_long, _ptr, _ptr, _ptr,
                             _c.c_double, _c.c_double, _c.c_double, _c.c_double]
     lib.fsi_rhs.restype = None
-    lib.fsi_solve_project.argtypes = [_c.c_int, _c.c_long, _ptr, _ptr, _c.c_double, _c.c_double]
+    lib.fsi_solve_factors.argtypes = [_c.c_int, _c.c_long, _ptr, _c.c_double, _c.c_double, _ptr]
+    lib.fsi_solve_factors.restype = None
+    lib.fsi_solve_project.argtypes = [_c.c_int, _c.c_long, _ptr, _ptr, _ptr]
     lib.fsi_solve_project.restype = None
     return lib
 
@@ -127,11 +129,25 @@ def rhs(out, u, w, f, a_v, c_nb, c_f, c_adv, staggered):
     return out
 
 
+def solve_factors(sym, dim, q, scale, out=None):
+    """The solve's per-mode factors (a, g) for the spectral lines of a (dim, n, ..., n) grid with
+    per-axis symbols ``sym`` ((dim, 3, n)): a = scale / (1 - q lambda), g = a / |D|^2 (0 where
+    D = 0), interleaved, shape (n^(dim-1) * (n//2 + 1), 2); see ``native.c``."""
+    n = sym.shape[-1]
+    shape = (n ** (dim - 1) * (n // 2 + 1), 2)
+    out = np.empty(shape) if out is None else out
+    if out.shape != shape or not (out.dtype == np.float64 and out.flags.c_contiguous and sym.flags.c_contiguous):
+        raise ValueError("native kernels need C-contiguous float64 arrays of the right shape")
+    library().fsi_solve_factors(dim, n, sym.ctypes.data, q, scale, out.ctypes.data)
+    return out
+
+
 def solve_project(U, sym, q, scale):
     """In place on the spectral array U (complex (dim, n, ..., n//2+1)): U <- P A^{-1} U * scale
     with A = 1 - q lambda and P the projection defined by the per-axis symbols ``sym``
     ((dim, 3, n): Re D_j, Im D_j, lambda_j); see ``native.c``."""
     if not (U.dtype == np.complex128 and U.flags.c_contiguous and sym.flags.c_contiguous):
         raise ValueError("native kernels need C-contiguous arrays")
-    library().fsi_solve_project(U.ndim - 1, sym.shape[-1], U.ctypes.data, sym.ctypes.data, q, scale)
+    ag = solve_factors(sym, U.ndim - 1, q, scale)
+    library().fsi_solve_project(U.ndim - 1, sym.shape[-1], U.ctypes.data, sym.ctypes.data, ag.ctypes.data)
     return U

@@ -220,6 +220,7 @@ class QuasiStaticSolid:
         sorter = np.argsort(self._global_order)
         pos = sorter[np.searchsorted(self._global_order, gl, sorter=sorter)]
         self._bc_blocks, self._bc_pos = blocks, pos
+        self._facets = self._facet_markers(facets, blocks, pos)
         self._own_blocks, self._own_pos = blocks[owned], pos[owned]
         self._own_rows = (bs * self._own_blocks[:, None] + np.arange(bs)).ravel()
         self._own_rows_global = (bs * gl[owned][:, None] + np.arange(bs)).ravel().astype(
@@ -228,6 +229,33 @@ class QuasiStaticSolid:
         interior[blocks] = False
         self._interior_rows = (bs * np.flatnonzero(interior[:n_owned])[:, None]
                                + np.arange(bs)).ravel()
+
+    def _facet_markers(self, facets, blocks, pos):
+        """The prescribed facets as rows of marker indices (F, d), the same on every rank; None
+        above degree 1 (a facet's dofs are then more than its vertices)."""
+        if self.degree != 1:
+            return None
+        msh, tdim = self.mesh.mesh, self.mesh.mesh.topology.dim
+        top = msh.topology
+        top.create_connectivity(tdim - 1, 0)
+        top.create_connectivity(tdim, 0)
+        f2c, f2v, c2v = top.connectivity(tdim - 1, tdim), top.connectivity(tdim - 1, 0), top.connectivity(tdim, 0)
+        marker = dict(zip(blocks.tolist(), pos.tolist()))
+        rows = []
+        for f in facets:
+            c = f2c.links(f)[0]
+            # P1: the cell's dofs follow its vertices, so a facet vertex's dof is found by position.
+            cv, cd = list(c2v.links(c)), self.V.dofmap.cell_dofs(c)
+            rows.append([marker[int(cd[cv.index(v)])] for v in f2v.links(f)])
+        rows = np.array(rows, dtype=np.int64).reshape(-1, tdim)
+        rows = np.concatenate(self.comm.allgather(rows))
+        return np.unique(np.sort(rows, axis=1), axis=0)
+
+    @property
+    def boundary_facets(self):
+        """The prescribed boundary's facets (F, d) as indices into :attr:`boundary_points`, every
+        rank (P1; None above: the bridge then samples no facet)."""
+        return self._facets
 
     def _set_up_snes(self, prefix):
         _insert_command_line_options(prefix)

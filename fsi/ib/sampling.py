@@ -1,0 +1,178 @@
+"""Facet sampling: bridge points on the boundary facets that have outgrown the grid.
+
+The markers of an FE solid are its boundary dofs. Where the boundary stretches (the seed's
+displacement jump stretches one facet to ~1.8 h at n = 128), fluid passes between a facet's two
+end markers and the enclosed area drifts. :class:`SampledMarkers` puts bridge points on every
+facet longer than ``spacing`` -- the facet's own linear interpolation of its vertex markers,
+Y = B X -- and works through them:
+
+    U = A u(Y),    G = Aᵀ F  spread at Y,    A = M⁻¹ Bᵀ W,    M = Bᵀ W B,
+
+with W the samples' quadrature weights (each sub-segment, or sub-triangle, gives its measure
+in equal shares to its corners). U is the L2 projection of the fluid's velocity along the
+boundary onto the facets' linear functions (M the boundary mass matrix of that quadrature),
+so a velocity linear along the facets is carried exactly, and each nodal force is spread
+along its facets as the traction it stands for. Σ_a F_a·U_a = Σ_q G_q·u(Y_q) = -Σ_x f·v h^d:
+the power identity holds as before. The markers themselves are samples whose rows of B are
+unit rows, so M couples only markers joined by a sampled facet: a marker none of whose facets
+is sampled keeps U_a = u(X_a), G_a = F_a exactly, and with no long facet the bridge is the
+plain :class:`~fsi.ib.Markers` (:func:`bridge` returns that very object).
+
+Measured (collagen case I, staggered cbs54, 1 ms; README): the seed's area drift at n = 64 /
+128 falls from 0.038 / 0.055% to 0.026 / see README with ``ib.sample_spacing = 0.75``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+
+def _lattice(nv: int, k: int):
+    """Barycentric lattice of a simplex with nv = 2 or 3 vertices cut into k parts a side:
+    (points (P, nv), corner weights (P,) summing to 1: each sub-simplex gives its share of the
+    measure equally to its corners)."""
+    if nv == 2:
+        t = np.arange(k + 1) / k
+        pts = np.column_stack([1 - t, t])
+        w = np.full(k + 1, 1.0 / k)
+        w[[0, -1]] = 0.5 / k
+        return pts, w
+    index = {}
+    pts = []
+    for i in range(k + 1):
+        for j in range(k + 1 - i):
+            index[i, j] = len(pts)
+            pts.append((k - i - j, i, j))
+    w = np.zeros(len(pts))
+    share = 1.0 / (3 * k * k)
+    for i in range(k):
+        for j in range(k - i):
+            for c in ((i, j), (i + 1, j), (i, j + 1)):  # upward sub-triangle
+                w[index[c]] += share
+            if i + j < k - 1:
+                for c in ((i + 1, j), (i, j + 1), (i + 1, j + 1)):  # downward one
+                    w[index[c]] += share
+    return np.array(pts, dtype=float) / k, w
+
+
+def _measure(P):
+    """Length (segments) or area (triangles) of facets given their vertices P (F, nv, dim)."""
+    if P.shape[1] == 2:
+        return np.linalg.norm(P[:, 1] - P[:, 0], axis=1)
+    e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
+    if P.shape[2] == 2:
+        return 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    return 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
+
+
+def _longest_edge(P):
+    nv = P.shape[1]
+    return np.max([np.linalg.norm(P[:, (i + 1) % nv] - P[:, i], axis=1) for i in range(nv if nv > 2 else 1)],
+                  axis=0)
+
+
+def sampling(X: np.ndarray, facets: np.ndarray, spacing: float):
+    """(B, A, W) for markers X (M, dim) whose boundary is ``facets`` (F, nv) of marker
+    indices, every facet cut so that no sample gap exceeds ``spacing``; None when no facet
+    needs it.
+
+    B (Q, M) places the samples (rows 0..M-1: the markers themselves), W (Q,) are their
+    quadrature weights (summing to the boundary's measure), A (M, Q) averages back.
+    """
+    X = np.asarray(X, dtype=float)
+    facets = np.asarray(facets, dtype=np.int64)
+    M, nv = len(X), facets.shape[1]
+    if not spacing > 0:
+        raise ValueError(f"sample spacing must be positive, got {spacing!r}")
+    P = X[facets]
+    k = np.maximum(1, np.ceil(_longest_edge(P) / spacing - 1e-9)).astype(np.int64)
+    if k.max() == 1:
+        return None
+    size = _measure(P)
+    rows, cols, vals = [np.arange(M)], [np.arange(M)], [np.ones(M)]
+    weight = [np.zeros(M)]
+    nq = M
+    for kk in np.unique(k):
+        sel = np.flatnonzero(k == kk)
+        pts, w = _lattice(nv, int(kk))
+        corner = np.isclose(pts.max(axis=1), 1.0)
+        # The corners are the markers: their weight accumulates on rows 0..M-1.
+        for p in np.flatnonzero(corner):
+            np.add.at(weight[0], facets[sel, int(np.argmax(pts[p]))], w[p] * size[sel])
+        inner = np.flatnonzero(~corner)
+        if inner.size == 0:
+            continue
+        q = nq + np.arange(sel.size * inner.size).reshape(sel.size, inner.size)
+        nq += q.size
+        for v in range(nv):
+            rows.append(q.ravel())
+            cols.append(np.repeat(facets[sel, v], inner.size))
+            vals.append(np.tile(pts[inner, v], sel.size))
+        weight.append((size[sel, None] * w[inner][None, :]).ravel())
+    B = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(nq, M))
+    B.eliminate_zeros()
+    W = np.concatenate(weight)
+    m = B.T @ W
+    if not np.all(m > 0):
+        raise ValueError(f"{int(np.sum(m <= 0))} markers belong to no facet of positive measure")
+    # Only the markers of sampled facets couple (the others' rows of B are unit rows): solve
+    # M's block on those, the identity elsewhere.
+    S = np.unique(facets[k > 1])
+    rest = np.setdiff1d(np.arange(M), S)
+    BtW = (B.T @ sp.diags(W)).tocsr()[S]
+    cols = np.unique(BtW.indices)
+    # M's inverse couples a chain of sampled facets fully: AS is dense over the chain's samples
+    # (a few facets at the default spacing, where only stretched facets are sampled).
+    AS = spla.splu((BtW @ B[:, S]).tocsc()).solve(BtW[:, cols].toarray())
+    AS = sp.coo_matrix(AS)
+    AS.col = cols[AS.col]
+    A = sp.csr_matrix((np.concatenate([np.ones(rest.size), AS.data]),
+                       (np.concatenate([rest, S[AS.row]]), np.concatenate([rest, AS.col]))), shape=(M, nq))
+    return B, A, W
+
+
+class SampledMarkers:
+    """The bridge through facet samples (module docstring): ``interpolate`` and ``spread`` take
+    and return marker arrays (M, dim), as :class:`~fsi.ib.Markers` does; ``inner`` is the plain
+    bridge at the samples."""
+
+    def __init__(self, inner, B, A, M):
+        self.inner, self._B, self._A, self._M = inner, B, A, M
+
+    @property
+    def M(self) -> int:
+        return self._M
+
+    @property
+    def samples(self) -> np.ndarray:
+        """The sample positions Y (Q, dim) (the first M are the markers)."""
+        return self.inner.X
+
+    def interpolate(self, v, out=None) -> np.ndarray:
+        U = self._A @ self.inner.interpolate(v)
+        if out is None:
+            return U
+        out[...] = U
+        return out
+
+    def spread(self, F, out=None) -> np.ndarray:
+        F = np.asarray(F, dtype=float)
+        if F.shape != (self._M, self.inner.X.shape[1]):
+            raise ValueError(f"forces F must have shape {(self._M, self.inner.X.shape[1])}, got shape {F.shape}")
+        return self.inner.spread(self._A.T @ F, out=out)
+
+
+def bridge(make, X, facets=None, spacing=None):
+    """``make(X)`` (a plain bridge) when no facet of ``facets`` is longer than ``spacing`` (or
+    either is None), else the :class:`SampledMarkers` through the samples."""
+    if facets is None or spacing is None or not math.isfinite(spacing):
+        return make(X)
+    s = sampling(X, facets, spacing)
+    if s is None:
+        return make(X)
+    B, A, _ = s
+    return SampledMarkers(make(B @ X), B, A, len(X))
