@@ -194,8 +194,8 @@ CLONES void fsi_rhs(int d, long n, int staggered, double *out, long nrow, const 
 }
 
 /* The per-mode factors of the solve, for lines of the spectral array (the last axis' n/2 + 1
- * entries each): ag[2 m] = a = scale / (1 - q lambda(k)), ag[2 m + 1] = g = a / |D|^2 (0 where
- * D = 0), with lambda(k) = sum_j lam_j(k_j), |D|^2 = sum_j |D_j(k_j)|^2. sym is (d, 3, n): per
+ * entries each), two planes of one value per mode m: ag[m] = a = scale / (1 - q lambda(k)),
+ * ag[modes + m] = g = a / |D|^2 (0 where D = 0), with lambda(k) = sum_j lam_j(k_j), |D|^2 = sum_j |D_j(k_j)|^2. sym is (d, 3, n): per
  * axis the rows Re D_j, Im D_j, lam_j over that axis' wavenumber indices (the last axis uses
  * its first n/2 + 1 entries). They depend on dt only through q: a stepper computes them once
  * per time step size, and its solves then divide nothing (two divisions a mode were a third
@@ -215,12 +215,12 @@ CLONES void fsi_solve_factors(int d, long n, const double *sym, double q, double
             l1 = sym[5 * n + k1];
         }
         double lead2 = r0 * r0 + i0 * i0 + r1 * r1 + i1 * i1, lead_l = l0 + l1;
-        double *out = ag + 2 * L * nl;
+        double *fa = ag + L * nl, *fg = fa + lines * nl;
         for (long k = 0; k < nl; k++) {
             double s2 = lead2 + Lr[k] * Lr[k] + Li[k] * Li[k];
             double a = scale / (1.0 - q * (lead_l + Ll[k]));
-            out[2 * k] = a;
-            out[2 * k + 1] = (s2 > 0.0) ? a / s2 : 0.0;
+            fa[k] = a;
+            fg[k] = (s2 > 0.0) ? a / s2 : 0.0;
         }
     }
 }
@@ -246,12 +246,15 @@ CLONES void fsi_solve_project(int d, long n, double *U, const double *sym, const
             r1 = sym[3 * n + k1];
             i1 = sym[4 * n + k1];
         }
-        const double *f = ag + 2 * L * nl;
-        double *u0 = U + 2 * (L * nl), *u1 = u0 + 2 * M, *u2 = u1 + 2 * M;
+        /* restrict, ivdep: the factors, symbols and components never overlap (the vectorizer
+         * otherwise gives up on the 3D loop, for want of so many runtime alias checks). */
+        const double *restrict fa = ag + L * nl, *restrict fg = fa + M;
+        double *restrict u0 = U + 2 * (L * nl), *restrict u1 = u0 + 2 * M, *restrict u2 = u1 + 2 * M;
         /* t = (D . U) a/|D|^2, then U_j <- a U_j - conj(D_j) t */
         if (d == 2) {
+#pragma GCC ivdep
             for (long k = 0; k < nl; k++) {
-                double rl = Lr[k], il = Li[k], a = f[2 * k], g = f[2 * k + 1];
+                double rl = Lr[k], il = Li[k], a = fa[k], g = fg[k];
                 double xr = u0[2 * k], xi = u0[2 * k + 1], yr = u1[2 * k], yi = u1[2 * k + 1];
                 double tr = (r0 * xr - i0 * xi + rl * yr - il * yi) * g;
                 double ti = (r0 * xi + i0 * xr + rl * yi + il * yr) * g;
@@ -261,8 +264,9 @@ CLONES void fsi_solve_project(int d, long n, double *U, const double *sym, const
                 u1[2 * k + 1] = a * yi - (rl * ti - il * tr);
             }
         } else {
+#pragma GCC ivdep
             for (long k = 0; k < nl; k++) {
-                double rl = Lr[k], il = Li[k], a = f[2 * k], g = f[2 * k + 1];
+                double rl = Lr[k], il = Li[k], a = fa[k], g = fg[k];
                 double xr = u0[2 * k], xi = u0[2 * k + 1], yr = u1[2 * k], yi = u1[2 * k + 1];
                 double zr = u2[2 * k], zi = u2[2 * k + 1];
                 double tr = (r0 * xr - i0 * xi + r1 * yr - i1 * yi + rl * zr - il * zi) * g;

@@ -132,9 +132,9 @@ def rhs(out, u, w, f, a_v, c_nb, c_f, c_adv, staggered):
 def solve_factors(sym, dim, q, scale, out=None):
     """The solve's per-mode factors (a, g) for the spectral lines of a (dim, n, ..., n) grid with
     per-axis symbols ``sym`` ((dim, 3, n)): a = scale / (1 - q lambda), g = a / |D|^2 (0 where
-    D = 0), interleaved, shape (n^(dim-1) * (n//2 + 1), 2); see ``native.c``."""
+    D = 0), shape (2, n^(dim-1) * (n//2 + 1)); see ``native.c``."""
     n = sym.shape[-1]
-    shape = (n ** (dim - 1) * (n // 2 + 1), 2)
+    shape = (2, n ** (dim - 1) * (n // 2 + 1))
     out = np.empty(shape) if out is None else out
     if out.shape != shape or not (out.dtype == np.float64 and out.flags.c_contiguous and sym.flags.c_contiguous):
         raise ValueError("native kernels need C-contiguous float64 arrays of the right shape")

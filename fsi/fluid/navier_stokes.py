@@ -128,7 +128,7 @@ class NavierStokes:
         self._solve = functools.partial(lib.fsi_solve_project, grid.dim, grid.n,
                                         self._fft.spectral.ctypes.data, self._sym.ctypes.data)
         # The solve's per-mode factors depend on dt only: computed when dt changes (``_factors``).
-        self._ag = np.empty((self._fft.spectral[0].size, 2))
+        self._ag = np.empty((2, self._fft.spectral[0].size))
         self._ag_dt = None
         self._p_half = self._v_half.ctypes.data
 
