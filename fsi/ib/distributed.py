@@ -38,8 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 from mpi4py import MPI
 
-from fsi.ib.kernels import COLLOCATED_KERNELS, get_kernel
-from fsi.ib.markers import LAYOUTS, _check_array, _check_positions, _factor, staggered_offsets
+from fsi.ib.markers import _Bridge, _check_array
 
 
 def _local_assemble(grid, M, factors, start, stop):
@@ -73,82 +72,25 @@ def _local_assemble(grid, M, factors, start, stop):
                          shape=(M, m0 * stride0))
 
 
-class DistributedMarkers:
+class DistributedMarkers(_Bridge):
     """Markers X (M, dim), replicated on every rank, on ``fluid``'s slab-distributed grid.
 
     ``DistributedMarkers(fluid, X, kernel="peskin4", layout="collocated")``: ``fluid`` is a
     :class:`~fsi.fluid.distributed.DistributedNavierStokes` (or anything with ``grid``,
     ``comm`` and ``local_box``); X, kernel and layout as for :class:`fsi.ib.Markers`. X must be
     the same on every rank. ``interpolate`` is collective (one allreduce); ``spread`` is local.
+    :attr:`operators` are the local ones (M, local nodes): this rank's columns of the serial J_i.
     """
 
     def __init__(self, fluid, X, kernel="peskin4", layout: str = "collocated"):
-        self._fluid = fluid
-        grid = fluid.grid
-        self._grid, self._comm = grid, fluid.comm
-        self._kernel = get_kernel(kernel)
-        if layout not in LAYOUTS:
-            raise ValueError(f"layout must be one of {', '.join(map(repr, LAYOUTS))}, got {layout!r}")
-        if layout == "collocated" and self._kernel.staggered_only:
-            raise ValueError(
-                f"kernel {self._kernel.name!r} is a composite kernel for staggered (MAC) grids only: use "
-                f"layout='staggered', or a collocated kernel ({', '.join(COLLOCATED_KERNELS)})")
-        self._layout = layout
-        X = grid.wrap(_check_positions(grid, X))
-        X[X >= grid.length] = 0.0  # as Markers: np.mod can round a tiny negative up to L
-        X.setflags(write=False)
-        self._X = X
+        self._fluid, self._comm = fluid, fluid.comm
         self._start, self._stop = (int(b) for b in fluid.local_box)
+        grid = fluid.grid
         self._local_shape = (self._stop - self._start,) + (grid.n,) * (grid.dim - 1)
-        self._ops = self._component_operators()
+        super().__init__(grid, X, kernel, layout)
 
-    def _component_operators(self):
-        g, X, M, k = self._grid, self._X, self._X.shape[0], self._kernel
-        s = X / g.h
-        box = (self._start, self._stop)
-        if self._layout == "collocated":
-            first, w = k.stencil(s)
-            factors = [_factor(g, j, first[:, j], w[:, j]) for j in range(g.dim)]
-            J = _local_assemble(g, M, factors, *box)
-            return (J,) * g.dim
-        normal, tangential = k.factors(0, 2)
-        f_face, w_face = normal.stencil(s - 0.5)
-        f_node, w_node = tangential.stencil(s)
-        face = [_factor(g, j, f_face[:, j], w_face[:, j]) for j in range(g.dim)]
-        node = [_factor(g, j, f_node[:, j], w_node[:, j]) for j in range(g.dim)]
-        return tuple(_local_assemble(g, M, [face[j] if j == i else node[j] for j in range(g.dim)], *box)
-                     for i in range(g.dim))
-
-    # --- read-only views -----------------------------------------------------------------
-    @property
-    def grid(self):
-        return self._grid
-
-    @property
-    def X(self) -> np.ndarray:
-        return self._X
-
-    @property
-    def M(self) -> int:
-        return self._X.shape[0]
-
-    @property
-    def kernel(self):
-        return self._kernel
-
-    @property
-    def layout(self) -> str:
-        return self._layout
-
-    @property
-    def offsets(self) -> np.ndarray:
-        d = self._grid.dim
-        return staggered_offsets(d) if self._layout == "staggered" else np.zeros((d, d))
-
-    @property
-    def operators(self) -> tuple:
-        """The local operators (M, local nodes): this rank's columns of the serial J_i."""
-        return self._ops
+    def _assembler(self, grid, M, factors):
+        return _local_assemble(grid, M, factors, self._start, self._stop)
 
     @property
     def local_vector_shape(self) -> tuple:
@@ -162,28 +104,16 @@ class DistributedMarkers:
         """U (M, dim) from this rank's slab of v: local partial sums, one Allreduce (collective).
         The same U on every rank."""
         v = _check_array("velocity v (local slab)", v_local, self.local_vector_shape)
-        part = np.empty((self.M, self._grid.dim))
-        for i, J in enumerate(self._ops):
-            part[:, i] = J @ v[i].reshape(-1)
-        if out is None:
-            out = np.empty_like(part)
+        part = self._interpolate_into(v, np.empty((self.M, self._grid.dim)))
+        out = self._check_out("out", out, part.shape)
         self._comm.Allreduce(part, out, op=MPI.SUM)
         return out
 
     def spread(self, F, out=None) -> np.ndarray:
         """This rank's slab of f = -Σ_a F_a δ_h(x - X_a) from the (replicated) forces F (M, dim).
         Local: no communication (see the module docstring)."""
-        g = self._grid
-        F = _check_array("forces F", F, (self.M, g.dim))
-        shape = self.local_vector_shape
-        if out is None:
-            out = np.empty(shape)
-        elif not isinstance(out, np.ndarray) or out.shape != shape or out.dtype != np.float64:
-            raise ValueError(f"out must be a float64 array of shape {shape}")
-        scale = -1.0 / g.h**g.dim
-        for i, J in enumerate(self._ops):
-            out[i] = (J.T @ (scale * F[:, i])).reshape(self._local_shape)
-        return out
+        F = _check_array("forces F", F, (self.M, self._grid.dim))
+        return self._spread_into(F, self._check_out("out", out, self.local_vector_shape))
 
     def __repr__(self):
         return (f"DistributedMarkers(M={self.M}, kernel={self._kernel.name!r}, layout={self._layout!r}, "

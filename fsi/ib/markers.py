@@ -63,15 +63,17 @@ def _check_array(name, value, shape) -> np.ndarray:
     return np.ascontiguousarray(value, dtype=float)
 
 
-def build_operator(grid, X, kernels, shift=None) -> sp.csr_matrix:
+def build_operator(grid, X, kernels, shift=None, assemble=None) -> sp.csr_matrix:
     """The (M, n^dim) CSR matrix J[a, x] = Π_j φ_j((x_j - X_aj) / h) of markers X on ``grid``.
 
     ``kernels``: one :class:`Kernel` per direction (the same one for the usual δ_h);
     ``shift``: per-direction offset of the nodes in units of h (nodes at (i + shift_j) h),
     zero by default; staggered grids use it. X must already be wrapped into [0, L).
     Vectorised over markers × stencil, no Python loop over markers. Columns index the C-order
-    ravel of a grid scalar, i.e. ``v[i].ravel()``.
+    ravel of a grid scalar, i.e. ``v[i].ravel()``. ``assemble(grid, M, factors)`` makes the matrix
+    from the 1D factors (default: all columns; the distributed bridge keeps its slab's).
     """
+    assemble = assemble or _assemble
     s = X / grid.h
     if shift is not None:
         s = s - np.asarray(shift, dtype=float)
@@ -80,7 +82,7 @@ def build_operator(grid, X, kernels, shift=None) -> sp.csr_matrix:
         parts = [(first[:, j], w[:, j]) for j in range(grid.dim)]
     else:
         parts = [k.stencil(s[:, j]) for j, k in enumerate(kernels)]
-    return _assemble(grid, X.shape[0], [_factor(grid, j, f, wj) for j, (f, wj) in enumerate(parts)])
+    return assemble(grid, X.shape[0], [_factor(grid, j, f, wj) for j, (f, wj) in enumerate(parts)])
 
 
 def _index_type(grid):
@@ -122,7 +124,7 @@ def staggered_offsets(dim) -> np.ndarray:
     return 0.5 * np.eye(dim)
 
 
-def build_staggered_operators(grid, X, kernel) -> tuple:
+def build_staggered_operators(grid, X, kernel, assemble=None) -> tuple:
     """One CSR operator per velocity component on the MAC grid: component i at x + h/2 e_i.
 
     ``kernel``: a 1D :class:`Kernel` (the same φ in every direction, each component on its own
@@ -130,7 +132,9 @@ def build_staggered_operators(grid, X, kernel) -> tuple:
     shifted coordinate, ``tangential`` in the others). X must already be wrapped into [0, L).
     Direction j needs only two 1D stencils whatever the component: the shifted one (j = i) and
     the unshifted one (j != i); each is evaluated once and shared by the components.
+    ``assemble`` as for :func:`build_operator`.
     """
+    assemble = assemble or _assemble
     dim, M = grid.dim, X.shape[0]
     s = X / grid.h
     normal, tangential = kernel.factors(0, 2)  # (k, k) for a 1D kernel
@@ -138,30 +142,18 @@ def build_staggered_operators(grid, X, kernel) -> tuple:
     f_node, w_node = tangential.stencil(s)  # direction j of the other components: nodes at m h
     face = [_factor(grid, j, f_face[:, j], w_face[:, j]) for j in range(dim)]
     node = [_factor(grid, j, f_node[:, j], w_node[:, j]) for j in range(dim)]
-    return tuple(_assemble(grid, M, [face[j] if j == i else node[j] for j in range(dim)]) for i in range(dim))
+    return tuple(assemble(grid, M, [face[j] if j == i else node[j] for j in range(dim)]) for i in range(dim))
 
 
 LAYOUTS = ("collocated", "staggered")
 
 
-class Markers:
-    """Markers X (M, dim) on a :class:`PeriodicGrid`, with their interpolation/spreading operator.
+class _Bridge:
+    """What every bridge shares: the kernel and layout checks, the wrapped positions, the
+    read-only views and the component loops. Subclasses build ``self._ops`` (one operator per
+    velocity component, columns the grid points they hold) in ``_component_operators``."""
 
-    ``Markers(grid, X, kernel="peskin4", layout="collocated")``; X may lie anywhere (it is
-    wrapped periodically), ``kernel`` is a name from :data:`fsi.ib.kernels.KERNELS`, a
-    :class:`Kernel` or a :class:`CompositeKernel`. ``layout`` says where the velocity components
-    live: ``"collocated"`` (all at the nodes m h, the seed's scheme) or ``"staggered"`` (MAC:
-    component i at m h + h/2 e_i; see :attr:`offsets`). The composite B-spline kernels
-    (``"cbs43"``, ...) are staggered-only: with ``layout="collocated"`` they raise ValueError.
-
-    A Markers object is immutable: the operator is built once, for one configuration, and
-    :meth:`moved` returns a new object for new positions. Nothing of the old operator can be
-    reused when markers move, and the Lai-Peskin step needs two configurations alive at once
-    (interpolate at X^n, spread and interpolate at X^{n+1/2}); immutable objects make it
-    impossible to apply an operator that no longer matches its positions.
-    """
-
-    def __init__(self, grid: PeriodicGrid, X, kernel="peskin4", layout: str = "collocated"):
+    def __init__(self, grid: PeriodicGrid, X, kernel, layout: str):
         _check_grid(grid)
         self._kernel = get_kernel(kernel)
         if layout not in LAYOUTS:
@@ -182,10 +174,13 @@ class Markers:
 
     def _component_operators(self):
         """One operator per velocity component; collocated: all share one."""
+        assemble = self._assembler
         if self._layout == "staggered":
-            return build_staggered_operators(self._grid, self._X, self._kernel)
-        J = build_operator(self._grid, self._X, (self._kernel,) * self._grid.dim)
+            return build_staggered_operators(self._grid, self._X, self._kernel, assemble)
+        J = build_operator(self._grid, self._X, (self._kernel,) * self._grid.dim, assemble=assemble)
         return (J,) * self._grid.dim
+
+    _assembler = None  # the builders' default (every column); the distributed bridge keeps its slab
 
     # --- read-only views -----------------------------------------------------------------
     @property
@@ -218,17 +213,60 @@ class Markers:
         return staggered_offsets(d) if self._layout == "staggered" else np.zeros((d, d))
 
     @property
+    def operators(self) -> tuple:
+        """(J_0, ..., J_(dim-1)): component i is interpolated with J_i and spread with J_iᵀ; J_i[a, y]
+        is the kernel weight of component i's node y (see :attr:`offsets`) for marker a."""
+        return self._ops
+
+    # --- the component loops -------------------------------------------------------------
+    def _interpolate_into(self, v, out):
+        for i, J in enumerate(self._ops):
+            out[:, i] = J @ v[i].reshape(-1)
+        return out
+
+    def _spread_into(self, F, out):
+        g = self._grid
+        scale = -1.0 / g.h**g.dim
+        for i, J in enumerate(self._ops):
+            out[i] = (J.T @ (scale * F[:, i])).reshape(out.shape[1:])
+        return out
+
+    @staticmethod
+    def _check_out(name, out, shape):
+        if out is None:
+            return np.empty(shape)
+        if not isinstance(out, np.ndarray) or out.shape != shape or out.dtype != np.float64:
+            desc = f"{out.shape}, dtype {out.dtype}" if isinstance(out, np.ndarray) else type(out).__name__
+            raise ValueError(f"{name} must be a float64 array of shape {shape}, got {desc}")
+        return out
+
+
+class Markers(_Bridge):
+    """Markers X (M, dim) on a :class:`PeriodicGrid`, with their interpolation/spreading operator.
+
+    ``Markers(grid, X, kernel="peskin4", layout="collocated")``; X may lie anywhere (it is
+    wrapped periodically), ``kernel`` is a name from :data:`fsi.ib.kernels.KERNELS`, a
+    :class:`Kernel` or a :class:`CompositeKernel`. ``layout`` says where the velocity components
+    live: ``"collocated"`` (all at the nodes m h, the seed's scheme) or ``"staggered"`` (MAC:
+    component i at m h + h/2 e_i; see :attr:`offsets`). The composite B-spline kernels
+    (``"cbs43"``, ...) are staggered-only: with ``layout="collocated"`` they raise ValueError.
+
+    A Markers object is immutable: the operator is built once, for one configuration, and
+    :meth:`moved` returns a new object for new positions. Nothing of the old operator can be
+    reused when markers move, and the Lai-Peskin step needs two configurations alive at once
+    (interpolate at X^n, spread and interpolate at X^{n+1/2}); immutable objects make it
+    impossible to apply an operator that no longer matches its positions.
+    """
+
+    def __init__(self, grid: PeriodicGrid, X, kernel="peskin4", layout: str = "collocated"):
+        super().__init__(grid, X, kernel, layout)
+
+    @property
     def operator(self) -> sp.csr_matrix:
         """J (M, n^dim), J[a, x] = δ_h(x - X_a) h^d, shared by every component (collocated only)."""
         if self._layout != "collocated":
             raise ValueError("a staggered Markers has one operator per velocity component: use .operators[i]")
         return self._ops[0]
-
-    @property
-    def operators(self) -> tuple:
-        """(J_0, ..., J_(dim-1)): component i is interpolated with J_i and spread with J_iᵀ; J_i[a, y]
-        is the kernel weight of component i's node y (see :attr:`offsets`) for marker a."""
-        return self._ops
 
     def moved(self, X_new) -> "Markers":
         """A new Markers at X_new, same grid, kernel and layout (this one is left as it was)."""
@@ -242,10 +280,7 @@ class Markers:
         """
         g = self._grid
         v = _check_array("velocity v", v, g.vector_shape)
-        out = self._check_out("out", out, (self.M, g.dim))
-        for i, J in enumerate(self._ops):
-            out[:, i] = J @ v[i].reshape(-1)
-        return out
+        return self._interpolate_into(v, self._check_out("out", out, (self.M, g.dim)))
 
     def spread(self, F, out=None) -> np.ndarray:
         """f(x) = -Σ_a F_a δ_h(x - X_a): the fluid's force density from the nodal forces F (M, dim)
@@ -256,20 +291,7 @@ class Markers:
         """
         g = self._grid
         F = _check_array("forces F", F, (self.M, g.dim))
-        out = self._check_out("out", out, g.vector_shape)
-        scale = -1.0 / g.h**g.dim
-        for i, J in enumerate(self._ops):
-            out[i] = (J.T @ (scale * F[:, i])).reshape(g.shape)
-        return out
-
-    @staticmethod
-    def _check_out(name, out, shape):
-        if out is None:
-            return np.empty(shape)
-        if not isinstance(out, np.ndarray) or out.shape != shape or out.dtype != np.float64:
-            desc = f"{out.shape}, dtype {out.dtype}" if isinstance(out, np.ndarray) else type(out).__name__
-            raise ValueError(f"{name} must be a float64 array of shape {shape}, got {desc}")
-        return out
+        return self._spread_into(F, self._check_out("out", out, g.vector_shape))
 
     def __repr__(self):
         return f"Markers(M={self.M}, kernel={self._kernel.name!r}, layout={self._layout!r}, grid={self._grid!r})"
