@@ -28,7 +28,6 @@ import math
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 
 def _lattice(nv: int, k: int):
@@ -93,45 +92,49 @@ def sampling(X: np.ndarray, facets: np.ndarray, spacing: float):
     if k.max() == 1:
         return None
     size = _measure(P)
-    rows, cols, vals = [np.arange(M)], [np.arange(M)], [np.ones(M)]
-    weight = [np.zeros(M)]
-    nq = M
-    for kk in np.unique(k):
-        sel = np.flatnonzero(k == kk)
+    long = np.flatnonzero(k > 1)
+    # Every facet gives each of its corners (markers) the lattice's corner share of its measure.
+    corner = 0.5 / k if nv == 2 else 1.0 / (3.0 * k * k)
+    W_nodes = np.zeros(M)
+    np.add.at(W_nodes, facets.ravel(), np.repeat(corner * size, nv))
+    if not np.all(W_nodes > 0):
+        raise ValueError(f"{int(np.sum(W_nodes <= 0))} markers belong to no facet of positive measure")
+    # The long facets' other lattice points: new samples, each a barycentric mix of its corners.
+    bary, owner, W_in = [], [], []
+    for kk in np.unique(k[long]):
+        sel = long[k[long] == kk]
         pts, w = _lattice(nv, int(kk))
-        corner = np.isclose(pts.max(axis=1), 1.0)
-        # The corners are the markers: their weight accumulates on rows 0..M-1.
-        for p in np.flatnonzero(corner):
-            np.add.at(weight[0], facets[sel, int(np.argmax(pts[p]))], w[p] * size[sel])
-        inner = np.flatnonzero(~corner)
-        if inner.size == 0:
-            continue
-        q = nq + np.arange(sel.size * inner.size).reshape(sel.size, inner.size)
-        nq += q.size
-        for v in range(nv):
-            rows.append(q.ravel())
-            cols.append(np.repeat(facets[sel, v], inner.size))
-            vals.append(np.tile(pts[inner, v], sel.size))
-        weight.append((size[sel, None] * w[inner][None, :]).ravel())
-    B = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(nq, M))
-    B.eliminate_zeros()
-    W = np.concatenate(weight)
-    m = B.T @ W
-    if not np.all(m > 0):
-        raise ValueError(f"{int(np.sum(m <= 0))} markers belong to no facet of positive measure")
-    # Only the markers of sampled facets couple (the others' rows of B are unit rows): solve
-    # M's block on those, the identity elsewhere.
-    S = np.unique(facets[k > 1])
+        inner = ~np.isclose(pts.max(axis=1), 1.0)
+        bary.append(np.tile(pts[inner], (sel.size, 1)))
+        owner.append(np.repeat(sel, int(inner.sum())))
+        W_in.append((size[sel, None] * w[inner][None, :]).ravel())
+    bary, owner, W_in = np.concatenate(bary), np.concatenate(owner), np.concatenate(W_in)
+    n_in = len(W_in)
+    corners = facets[owner]  # (n_in, nv)
+    rows = np.concatenate([np.arange(M), np.repeat(M + np.arange(n_in), nv)])
+    cols = np.concatenate([np.arange(M), corners.ravel()])
+    B = sp.csr_matrix((np.concatenate([np.ones(M), bary.ravel()]), (rows, cols)), shape=(M + n_in, M))
+    W = np.concatenate([W_nodes, W_in])
+    # Only the markers of long facets couple (the others' rows of B are unit rows): M's block
+    # on them, S, dense -- its inverse couples a chain of sampled facets fully anyway -- and
+    # the identity elsewhere. At the default spacing S is a few markers (the stretched facets).
+    S = np.unique(facets[long])
+    if S.size > 4000:
+        raise ValueError(f"facet sampling couples {S.size} markers (at most 4000): the boundary facets are "
+                         f"longer than the sample spacing {spacing!r} almost everywhere; refine the mesh or "
+                         f"raise ib.sample_spacing")
+    local = np.full(M, -1)
+    local[S] = np.arange(S.size)
+    Bs = np.zeros((n_in, S.size))
+    np.add.at(Bs, (np.repeat(np.arange(n_in), nv), local[corners.ravel()]), bary.ravel())
+    BtW_in = Bs.T * W_in  # (S, n_in)
+    A_S = np.linalg.solve(np.diag(W_nodes[S]) + BtW_in @ Bs, np.hstack([np.diag(W_nodes[S]), BtW_in]))
+    A_S = sp.coo_matrix(A_S)
+    to_col = np.concatenate([S, M + np.arange(n_in)])
     rest = np.setdiff1d(np.arange(M), S)
-    BtW = (B.T @ sp.diags(W)).tocsr()[S]
-    cols = np.unique(BtW.indices)
-    # M's inverse couples a chain of sampled facets fully: AS is dense over the chain's samples
-    # (a few facets at the default spacing, where only stretched facets are sampled).
-    AS = spla.splu((BtW @ B[:, S]).tocsc()).solve(BtW[:, cols].toarray())
-    AS = sp.coo_matrix(AS)
-    AS.col = cols[AS.col]
-    A = sp.csr_matrix((np.concatenate([np.ones(rest.size), AS.data]),
-                       (np.concatenate([rest, S[AS.row]]), np.concatenate([rest, AS.col]))), shape=(M, nq))
+    A = sp.csr_matrix((np.concatenate([np.ones(rest.size), A_S.data]),
+                       (np.concatenate([rest, S[A_S.row]]), np.concatenate([rest, to_col[A_S.col]]))),
+                      shape=(M, M + n_in))
     return B, A, W
 
 
