@@ -121,10 +121,9 @@ class DistributedNavierStokes:
         self._f_in = np.empty(self.local_vector_shape)
 
         # The spectral box's symbols: the serial table restricted to this rank's index ranges.
-        table = self.ops.symbol_table()
-        self._tabs = [np.ascontiguousarray(table[j][:, self._spec_slice[j]]) for j in range(d)]
-        self._box = np.array(self._spectral_shape[1:], dtype=np.int64)
-        tab_ptrs = [t.ctypes.data for t in self._tabs] + [None] * (3 - d)
+        self._box = native.spectral_box(self.ops.symbol_table(), self._spec_slice)
+        self._ag = self._box.empty_factors()
+        self._ag_dt = None  # the solve's factors, computed when dt changes (see step)
 
         # Ghost exchange: all d components' row in one strided datatype (d blocks of a row,
         # stride one component). Neighbours on the periodic ring of ranks.
@@ -139,8 +138,7 @@ class DistributedNavierStokes:
         lib = native.slab_library()
         self._rhs = functools.partial(lib.fsi_rhs_slab, d, n, m0, int(self.ops.staggered),
                                       self._rhs_buf.ctypes.data)
-        self._solve = functools.partial(lib.fsi_solve_project_box, d, self._box.ctypes.data,
-                                        self._U.ctypes.data, *tab_ptrs)
+        self._solve = self._box.solver(self._U, self._ag)
 
     # -- layout -------------------------------------------------------------------------------
     def local_slice(self):
@@ -178,7 +176,10 @@ class DistributedNavierStokes:
             np.copyto(self._f_in, f)  # f is read after v_half is written
             f = self._f_in
         d, h = self.grid.dim, self.grid.h
-        q, scale = 0.5 * dt * self.nu, 1.0 / self._size
+        q = 0.5 * dt * self.nu
+        if dt != self._ag_dt:
+            self._box.factors(q, 1.0 / self._size, out=self._ag)
+            self._ag_dt = dt
         pv, ph, pf = self._v_pad.ctypes.data, self._h_pad.ctypes.data, f.ctypes.data
 
         # Substep 1: rhs = v^n + dt/2 (f/rho - N(v^n)).
@@ -187,7 +188,7 @@ class DistributedNavierStokes:
         self._rhs(pv, pv, pf, 1.0, 0.0, 0.5 * dt / self.density, -0.125 * dt / h)
         self._forward()
         self._check_finite_inputs(v, f)
-        self._solve(q, scale)
+        self._solve()
         self._backward(self._v_half)
 
         # Substep 2: rhs = (1 + dt/2 nu L_h) v^n + dt (f/rho - N(v^{n+1/2})).
@@ -196,7 +197,7 @@ class DistributedNavierStokes:
         c = q / h**2
         self._rhs(pv, ph, pf, 1.0 - 2 * d * c, c, dt / self.density, -0.25 * dt / h)
         self._forward()
-        self._solve(q, scale)
+        self._solve()
         self._backward(self._v_new)
         return self._v_half, self._v_new
 
@@ -231,9 +232,7 @@ class DistributedNavierStokes:
         v = self._field("v", v)
         self._rhs_buf[...] = v
         self._forward()
-        native.slab_library().fsi_solve_project_box(
-            self.grid.dim, self._box.ctypes.data, self._U.ctypes.data,
-            *([t.ctypes.data for t in self._tabs] + [None] * (3 - self.grid.dim)), 0.0, 1.0 / self._size)
+        self._box.solve(self._U, self._box.factors(0.0, 1.0 / self._size))
         out = np.empty(self.local_vector_shape)
         self._backward(out)
         return out

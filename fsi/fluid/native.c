@@ -1,6 +1,7 @@
 /* fsi.fluid native kernels: the two grid-sized passes of a Lai-Peskin step that are not FFTs.
  *
  *   fsi_rhs            the explicit right-hand side (stencils in physical space), one fused pass
+ *   fsi_solve_factors  the solve's per-mode factors, once per time step size
  *   fsi_solve_project  the implicit viscous solve and the projection (Fourier space), one pass
  *
  * Both schemes (collocated and staggered MAC) share them; the equations are written out in
@@ -193,30 +194,59 @@ CLONES void fsi_rhs(int d, long n, int staggered, double *out, long nrow, const 
     }
 }
 
-/* The per-mode factors of the solve, for lines of the spectral array (the last axis' n/2 + 1
- * entries each), two planes of one value per mode m: ag[m] = a = scale / (1 - q lambda(k)),
- * ag[modes + m] = g = a / |D|^2 (0 where D = 0), with lambda(k) = sum_j lam_j(k_j), |D|^2 = sum_j |D_j(k_j)|^2. sym is (d, 3, n): per
- * axis the rows Re D_j, Im D_j, lam_j over that axis' wavenumber indices (the last axis uses
- * its first n/2 + 1 entries). They depend on dt only through q: a stepper computes them once
- * per time step size, and its solves then divide nothing (two divisions a mode were a third
- * of the solve's time). */
-CLONES void fsi_solve_factors(int d, long n, const double *sym, double q, double scale, double *ag)
+/* The Fourier-space solve works on a box of the spectral grid (the whole of it in serial, a
+ * rank's part when distributed): component arrays of shape s[0] x s[1] (x s[2]), the last
+ * axis fastest, and per axis j a table tab_j (3, s[j]) holding Re D_j, Im D_j and lam_j over
+ * the box's wavenumber indices along j. A line is the box's run along its last axis. */
+typedef struct {
+    long lines, nl;
+    const double *tab[MAXD];
+    long len[MAXD];
+} box_t;
+
+static box_t make_box(int d, const long *s, const double *tab0, const double *tab1, const double *tab2)
 {
-    long nl = n / 2 + 1;
-    long lines = (d == 2) ? n : n * n;
-    const double *Lr = sym + (d - 1) * 3 * n, *Li = Lr + n, *Ll = Lr + 2 * n;
-    for (long L = 0; L < lines; L++) {
-        long k0 = (d == 2) ? L : L / n, k1 = (d == 2) ? 0 : L % n;
-        double r0 = sym[0 * n + k0], i0 = sym[1 * n + k0], l0 = sym[2 * n + k0];
-        double r1 = 0.0, i1 = 0.0, l1 = 0.0;
-        if (d == 3) {
-            r1 = sym[3 * n + k1];
-            i1 = sym[4 * n + k1];
-            l1 = sym[5 * n + k1];
-        }
-        double lead2 = r0 * r0 + i0 * i0 + r1 * r1 + i1 * i1, lead_l = l0 + l1;
-        double *fa = ag + L * nl, *fg = fa + lines * nl;
-        for (long k = 0; k < nl; k++) {
+    box_t b;
+    b.nl = s[d - 1];
+    b.lines = (d == 2) ? s[0] : s[0] * s[1];
+    b.tab[0] = tab0, b.tab[1] = tab1, b.tab[2] = tab2;
+    for (int j = 0; j < d; j++) b.len[j] = s[j];
+    return b;
+}
+
+/* The leading axes' symbols for line L: (Re D, Im D) of axes 0 (and 1), and their sum of
+ * |D|^2 and of lam. */
+static inline void line_symbols(int d, const box_t *b, long L, double *r0, double *i0, double *r1, double *i1,
+                                double *lead2, double *lead_l)
+{
+    long k0 = (d == 2) ? L : L / b->len[1], k1 = (d == 2) ? 0 : L % b->len[1];
+    const double *t0 = b->tab[0];
+    *r0 = t0[k0], *i0 = t0[b->len[0] + k0];
+    double l0 = t0[2 * b->len[0] + k0], l1 = 0.0;
+    *r1 = 0.0, *i1 = 0.0;
+    if (d == 3) {
+        const double *t1 = b->tab[1];
+        *r1 = t1[k1], *i1 = t1[b->len[1] + k1], l1 = t1[2 * b->len[1] + k1];
+    }
+    *lead2 = *r0 * *r0 + *i0 * *i0 + *r1 * *r1 + *i1 * *i1;
+    *lead_l = l0 + l1;
+}
+
+/* The per-mode factors of the solve, two planes of one value per mode m of the box:
+ * ag[m] = a = scale / (1 - q lambda(k)), ag[modes + m] = g = a / |D|^2 (0 where D = 0), with
+ * lambda(k) = sum_j lam_j(k_j), |D|^2 = sum_j |D_j(k_j)|^2. They depend on dt only through q:
+ * a stepper computes them once per time step size, and its solves then divide nothing (two
+ * divisions a mode were a third of the solve's time). */
+CLONES void fsi_solve_factors(int d, const long *s, const double *tab0, const double *tab1, const double *tab2,
+                              double q, double scale, double *ag)
+{
+    box_t b = make_box(d, s, tab0, tab1, tab2);
+    const double *last = b.tab[d - 1], *Lr = last, *Li = last + b.nl, *Ll = last + 2 * b.nl;
+    for (long L = 0; L < b.lines; L++) {
+        double r0, i0, r1, i1, lead2, lead_l;
+        line_symbols(d, &b, L, &r0, &i0, &r1, &i1, &lead2, &lead_l);
+        double *fa = ag + L * b.nl, *fg = fa + b.lines * b.nl;
+        for (long k = 0; k < b.nl; k++) {
             double s2 = lead2 + Lr[k] * Lr[k] + Li[k] * Li[k];
             double a = scale / (1.0 - q * (lead_l + Ll[k]));
             fa[k] = a;
@@ -225,27 +255,22 @@ CLONES void fsi_solve_factors(int d, long n, const double *sym, double q, double
     }
 }
 
-/* In place on the spectral array U (d components), mode by mode, with the factors of
+/* In place on the box's spectral array U (d components), mode by mode, with the factors of
  * fsi_solve_factors:
  *
  *   U_j <- a (U_j - conj(D_j) (D . U) / |D|^2),   D_j(k) = D_j(k_j) complex,
  *
  * i.e. U <- P A^{-1} U (A = 1 - q L_h) with P the orthogonal projection onto fields with
  * D . U = 0; where |D|^2 = 0 no pressure acts and U <- a U. */
-CLONES void fsi_solve_project(int d, long n, double *U, const double *sym, const double *ag)
+CLONES void fsi_solve_project(int d, const long *s, double *U, const double *tab0, const double *tab1,
+                              const double *tab2, const double *ag)
 {
-    long nl = n / 2 + 1;
-    long lines = (d == 2) ? n : n * n;
-    long M = lines * nl; /* complex entries per component */
-    const double *Lr = sym + (d - 1) * 3 * n, *Li = Lr + n;
-    for (long L = 0; L < lines; L++) {
-        long k0 = (d == 2) ? L : L / n, k1 = (d == 2) ? 0 : L % n;
-        double r0 = sym[0 * n + k0], i0 = sym[1 * n + k0];
-        double r1 = 0.0, i1 = 0.0;
-        if (d == 3) {
-            r1 = sym[3 * n + k1];
-            i1 = sym[4 * n + k1];
-        }
+    box_t b = make_box(d, s, tab0, tab1, tab2);
+    long nl = b.nl, M = b.lines * nl; /* complex entries per component */
+    const double *restrict Lr = b.tab[d - 1], *restrict Li = Lr + nl;
+    for (long L = 0; L < b.lines; L++) {
+        double r0, i0, r1, i1, lead2, lead_l;
+        line_symbols(d, &b, L, &r0, &i0, &r1, &i1, &lead2, &lead_l);
         /* restrict, ivdep: the factors, symbols and components never overlap (the vectorizer
          * otherwise gives up on the 3D loop, for want of so many runtime alias checks). */
         const double *restrict fa = ag + L * nl, *restrict fg = fa + M;

@@ -90,9 +90,9 @@ def library() -> ctypes.CDLL:
     lib.fsi_rhs.argtypes = [_c.c_int, _c.c_long, _c.c_int, _ptr, _c.c_long, _ptr, _ptr, _ptr,
                             _c.c_double, _c.c_double, _c.c_double, _c.c_double]
     lib.fsi_rhs.restype = None
-    lib.fsi_solve_factors.argtypes = [_c.c_int, _c.c_long, _ptr, _c.c_double, _c.c_double, _ptr]
+    lib.fsi_solve_factors.argtypes = [_c.c_int, _ptr, _ptr, _ptr, _ptr, _c.c_double, _c.c_double, _ptr]
     lib.fsi_solve_factors.restype = None
-    lib.fsi_solve_project.argtypes = [_c.c_int, _c.c_long, _ptr, _ptr, _ptr]
+    lib.fsi_solve_project.argtypes = [_c.c_int, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr]
     lib.fsi_solve_project.restype = None
     return lib
 
@@ -105,8 +105,6 @@ def slab_library() -> ctypes.CDLL:
     lib.fsi_rhs_slab.argtypes = [_c.c_int, _c.c_long, _c.c_long, _c.c_int, _ptr, _ptr, _ptr, _ptr,
                                  _c.c_double, _c.c_double, _c.c_double, _c.c_double]
     lib.fsi_rhs_slab.restype = None
-    lib.fsi_solve_project_box.argtypes = [_c.c_int, _ptr, _ptr, _ptr, _ptr, _ptr, _c.c_double, _c.c_double]
-    lib.fsi_solve_project_box.restype = None
     return lib
 
 
@@ -129,25 +127,58 @@ def rhs(out, u, w, f, a_v, c_nb, c_f, c_adv, staggered):
     return out
 
 
-def solve_factors(sym, dim, q, scale, out=None):
-    """The solve's per-mode factors (a, g) for the spectral lines of a (dim, n, ..., n) grid with
-    per-axis symbols ``sym`` ((dim, 3, n)): a = scale / (1 - q lambda), g = a / |D|^2 (0 where
-    D = 0), shape (2, n^(dim-1) * (n//2 + 1)); see ``native.c``."""
-    n = sym.shape[-1]
-    shape = (2, n ** (dim - 1) * (n // 2 + 1))
-    out = np.empty(shape) if out is None else out
-    if out.shape != shape or not (out.dtype == np.float64 and out.flags.c_contiguous and sym.flags.c_contiguous):
-        raise ValueError("native kernels need C-contiguous float64 arrays of the right shape")
-    library().fsi_solve_factors(dim, n, sym.ctypes.data, q, scale, out.ctypes.data)
-    return out
+class SpectralBox:
+    """A box of the spectral grid (the whole of it, or a rank's part) with its per-axis symbol
+    tables, as the solve kernels read it: ``shape`` (dim,) of one component, ``tables[j]`` the
+    (3, shape[j]) rows Re D_j, Im D_j, lambda_j over the box's indices along axis j.
+
+    ``factors(q, scale)`` fills the per-mode factors (a, g) of the solve (``native.c``), and
+    ``solve(U, factors)`` applies U <- P A^-1 U in place on a (dim,) + shape complex array.
+    """
+
+    def __init__(self, tables):
+        self.tables = [np.ascontiguousarray(t, dtype=np.float64) for t in tables]
+        self.dim = len(self.tables)
+        self.shape = np.array([t.shape[1] for t in self.tables], dtype=np.int64)
+        self.modes = int(np.prod(self.shape))
+        lib = library()
+        ptrs = [t.ctypes.data for t in self.tables] + [None] * (3 - self.dim)
+        self._factors = functools.partial(lib.fsi_solve_factors, self.dim, self.shape.ctypes.data, *ptrs)
+        self._solve = functools.partial(lib.fsi_solve_project, self.dim, self.shape.ctypes.data)
+        self._ptrs = ptrs
+
+    def empty_factors(self) -> np.ndarray:
+        return np.empty((2, self.modes))
+
+    def factors(self, q, scale, out=None) -> np.ndarray:
+        out = self.empty_factors() if out is None else out
+        if out.shape != (2, self.modes) or not (out.dtype == np.float64 and out.flags.c_contiguous):
+            raise ValueError("the factors array must be C-contiguous float64 of shape (2, modes)")  # a bug
+        self._factors(q, scale, out.ctypes.data)
+        return out
+
+    def solver(self, U, factors):
+        """The no-argument-bound kernel call for fixed U and factors (the step's hot path)."""
+        return functools.partial(self._solve, U.ctypes.data, *self._ptrs, factors.ctypes.data)
+
+    def solve(self, U, factors):
+        if not (U.dtype == np.complex128 and U.flags.c_contiguous and U.shape == (self.dim, *self.shape)):
+            raise ValueError("native kernels need a C-contiguous complex128 array of the box's shape")
+        self.solver(U, factors)()
+        return U
+
+
+def spectral_box(sym, index_ranges):
+    """The :class:`SpectralBox` of the per-axis symbol table ``sym`` ((dim, 3, n)) restricted to
+    ``index_ranges`` (one slice per axis; the serial box: ``slice(0, n)``, the last axis
+    ``slice(0, n//2 + 1)``)."""
+    return SpectralBox([sym[j][:, r] for j, r in enumerate(index_ranges)])
 
 
 def solve_project(U, sym, q, scale):
     """In place on the spectral array U (complex (dim, n, ..., n//2+1)): U <- P A^{-1} U * scale
     with A = 1 - q lambda and P the projection defined by the per-axis symbols ``sym``
     ((dim, 3, n): Re D_j, Im D_j, lambda_j); see ``native.c``."""
-    if not (U.dtype == np.complex128 and U.flags.c_contiguous and sym.flags.c_contiguous):
-        raise ValueError("native kernels need C-contiguous arrays")
-    ag = solve_factors(sym, U.ndim - 1, q, scale)
-    library().fsi_solve_project(U.ndim - 1, sym.shape[-1], U.ctypes.data, sym.ctypes.data, ag.ctypes.data)
-    return U
+    d, n = U.ndim - 1, sym.shape[-1]
+    box = spectral_box(sym, [slice(0, n)] * (d - 1) + [slice(0, n // 2 + 1)])
+    return box.solve(U, box.factors(q, scale))

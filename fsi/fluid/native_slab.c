@@ -1,10 +1,9 @@
 /* fsi.fluid native kernels on one rank's slab of a distributed grid (fsi/fluid/distributed.py).
  *
- *   fsi_rhs_slab            fsi_rhs on rows [r0, r0 + m0) of axis 0, from inputs carrying one
- *                           ghost row on each side of axis 0 (no wrap along axis 0)
- *   fsi_solve_project_box   fsi_solve_project on any box of the spectral grid, the per-axis
- *                           symbols given for the box's own index ranges
+ *   fsi_rhs_slab   fsi_rhs on rows [r0, r0 + m0) of axis 0, from inputs carrying one ghost
+ *                  row on each side of axis 0 (no wrap along axis 0)
  *
+ * The solve is native.c's fsi_solve_factors / fsi_solve_project on the rank's spectral box.
  * The stencil body is native.c's own (included, not copied): the same expressions, evaluated in
  * the same order, so a slab's right-hand side is bitwise the serial one on the same rows.
  */
@@ -72,64 +71,6 @@ CLONES void fsi_rhs_slab(int d, long n, long m0, int staggered, double *out, con
             DISPATCH(3, 0)
         } else {
             DISPATCH(3, 1)
-        }
-    }
-}
-
-/* In place on U (d components, each a box of shape s[0] x s[1] (x s[2]) of the spectral grid),
- * the same per-mode update as fsi_solve_project:
- *   a = scale / (1 - q lambda(k)),  U_j <- a (U_j - conj(D_j) (D . U) / |D|^2)  (a U where D = 0),
- * with tab[j] (3, s[j]) holding Re D_j, Im D_j, lam_j over the box's indices along axis j. */
-CLONES void fsi_solve_project_box(int d, const long *s, double *U, const double *tab0,
-                                  const double *tab1, const double *tab2, double q, double scale)
-{
-    long nl = s[d - 1];
-    long lines = (d == 2) ? s[0] : s[0] * s[1];
-    long M = lines * nl;
-    const double *last = (d == 2) ? tab1 : tab2;
-    const double *Lr = last, *Li = last + nl, *Ll = last + 2 * nl;
-    for (long L = 0; L < lines; L++) {
-        long k0 = (d == 2) ? L : L / s[1], k1 = (d == 2) ? 0 : L % s[1];
-        double r0 = tab0[k0], i0 = tab0[s[0] + k0], l0 = tab0[2 * s[0] + k0];
-        double r1 = 0.0, i1 = 0.0, l1 = 0.0;
-        if (d == 3) {
-            r1 = tab1[k1];
-            i1 = tab1[s[1] + k1];
-            l1 = tab1[2 * s[1] + k1];
-        }
-        double lead2 = r0 * r0 + i0 * i0 + r1 * r1 + i1 * i1, lead_l = l0 + l1;
-        double *u0 = U + 2 * (L * nl), *u1 = u0 + 2 * M, *u2 = u1 + 2 * M;
-        if (d == 2) {
-            for (long k = 0; k < nl; k++) {
-                double s2 = lead2 + Lr[k] * Lr[k] + Li[k] * Li[k];
-                double a = scale / (1.0 - q * (lead_l + Ll[k]));
-                double g = (s2 > 0.0) ? a / s2 : 0.0;
-                double rl = Lr[k], il = Li[k];
-                double xr = u0[2 * k], xi = u0[2 * k + 1], yr = u1[2 * k], yi = u1[2 * k + 1];
-                double tr = (r0 * xr - i0 * xi + rl * yr - il * yi) * g;
-                double ti = (r0 * xi + i0 * xr + rl * yi + il * yr) * g;
-                u0[2 * k] = a * xr - (r0 * tr + i0 * ti);
-                u0[2 * k + 1] = a * xi - (r0 * ti - i0 * tr);
-                u1[2 * k] = a * yr - (rl * tr + il * ti);
-                u1[2 * k + 1] = a * yi - (rl * ti - il * tr);
-            }
-        } else {
-            for (long k = 0; k < nl; k++) {
-                double s2 = lead2 + Lr[k] * Lr[k] + Li[k] * Li[k];
-                double a = scale / (1.0 - q * (lead_l + Ll[k]));
-                double g = (s2 > 0.0) ? a / s2 : 0.0;
-                double rl = Lr[k], il = Li[k];
-                double xr = u0[2 * k], xi = u0[2 * k + 1], yr = u1[2 * k], yi = u1[2 * k + 1];
-                double zr = u2[2 * k], zi = u2[2 * k + 1];
-                double tr = (r0 * xr - i0 * xi + r1 * yr - i1 * yi + rl * zr - il * zi) * g;
-                double ti = (r0 * xi + i0 * xr + r1 * yi + i1 * yr + rl * zi + il * zr) * g;
-                u0[2 * k] = a * xr - (r0 * tr + i0 * ti);
-                u0[2 * k + 1] = a * xi - (r0 * ti - i0 * tr);
-                u1[2 * k] = a * yr - (r1 * tr + i1 * ti);
-                u1[2 * k + 1] = a * yi - (r1 * ti - i1 * tr);
-                u2[2 * k] = a * zr - (rl * tr + il * ti);
-                u2[2 * k + 1] = a * zi - (rl * ti - il * tr);
-            }
         }
     }
 }

@@ -125,11 +125,12 @@ class NavierStokes:
         lib = native.library()
         self._rhs = functools.partial(lib.fsi_rhs, grid.dim, grid.n, int(self.ops.staggered),
                                       self._fft.physical.ctypes.data, self._fft.row)
-        self._solve = functools.partial(lib.fsi_solve_project, grid.dim, grid.n,
-                                        self._fft.spectral.ctypes.data, self._sym.ctypes.data)
-        # The solve's per-mode factors depend on dt only: computed when dt changes (``_factors``).
-        self._ag = np.empty((2, self._fft.spectral[0].size))
+        # The solve's per-mode factors depend on dt only: computed when dt changes (see step).
+        n = grid.n
+        self._box = native.spectral_box(self._sym, [slice(0, n)] * (grid.dim - 1) + [slice(0, n // 2 + 1)])
+        self._ag = self._box.empty_factors()
         self._ag_dt = None
+        self._solve = self._box.solver(self._fft.spectral, self._ag)
         self._p_half = self._v_half.ctypes.data
 
     @property
@@ -156,11 +157,11 @@ class NavierStokes:
         """
         dt = _positive("dt", dt)
         if dt != self._ag_dt:
-            native.solve_factors(self._sym, self.grid.dim, 0.5 * dt * self.nu, 1.0 / self._fft.size, out=self._ag)
+            self._box.factors(0.5 * dt * self.nu, 1.0 / self._fft.size, out=self._ag)
             self._ag_dt = dt
         v = self._readable("v", v, self._v_in)
         f = self._readable("f", f, self._f_in)
-        fft, pv, pf, ag = self._fft, v.ctypes.data, f.ctypes.data, self._ag.ctypes.data
+        fft, pv, pf = self._fft, v.ctypes.data, f.ctypes.data
         d, h = self.grid.dim, self.grid.h
         q = 0.5 * dt * self.nu
 
@@ -168,7 +169,7 @@ class NavierStokes:
         self._rhs(pv, pv, pf, 1.0, 0.0, 0.5 * dt / self.density, -0.125 * dt / h)
         fft.forward()
         self._check_finite_inputs(v, f)
-        self._solve(ag)
+        self._solve()
         self._backward_half()
 
         # Substep 2: rhs = (1 + dt/2 nu L_h) v^n + dt (f/rho - N(v^{n+1/2})),
@@ -176,7 +177,7 @@ class NavierStokes:
         c = q / h**2
         self._rhs(pv, self._p_half, pf, 1.0 - 2 * d * c, c, dt / self.density, -0.25 * dt / h)
         fft.forward()
-        self._solve(ag)
+        self._solve()
         self._backward_new()
         return self._v_half, self._v_new
 
