@@ -123,27 +123,23 @@ line(const int D, const int STAG, const int HAS_F, const int HAS_NB, const int H
     else                                                                                         \
         LINE(D, S, 1, 1, 1);
 
-/* For each component u_i of u (all d of them; vector arrays only), with x +- e_j the periodic
- * neighbours:
- *
- *   out_i = a_v u_i + c_nb sum_j (u_i(x + e_j) + u_i(x - e_j)) + c_f f_i
- *         + c_adv sum_j [F_ij(x) w_i(x + e_j) - F_ij(x - e_j) w_i(x - e_j)],
- *   F_ij(x) = w_j(x) + w_j(x + e_s),   s = j (collocated) or s = i (staggered).
- *
- * Terms whose coefficient is 0 are skipped (their arrays may then be NULL). out must not
- * overlap u, w or f. Its grid lines are nrow >= n doubles apart (n + 2: the padded layout of
- * an in-place real FFT, which writes the spectrum over the right-hand side); the inputs are
- * dense. */
-CLONES void fsi_rhs(int d, long n, int staggered, double *out, long nrow, const double *u, const double *w,
-             const double *f, double a_v, double c_nb, double c_f, double c_adv)
+/* The driver of fsi_rhs and of the distributed fsi_rhs_slab (native_slab.c): ``lines`` grid
+ * lines (runs along axis d-1) of the output. ghost = 0: the whole periodic grid, every axis
+ * wrapped. ghost = 1: a slab of lines / n^(d-2) rows of axis 0, whose inputs u and w carry one
+ * ghost row on each side of axis 0 (read there, never wrapped); f and out are the slab's own
+ * rows. A missing f or w is read as u with a zero coefficient (diagnostics only: the steps
+ * pass all three). */
+static inline __attribute__((always_inline)) void
+rhs_lines(int d, long n, long lines, int ghost, int staggered, double *out, long nrow, const double *u,
+          const double *w, const double *f, double a_v, double c_nb, double c_f, double c_adv)
 {
-    long N = 1;
-    for (int q = 0; q < d; q++) N *= n;
-    long lines = N / n, Nout = lines * nrow;
-    /* A missing array is read as u with a zero coefficient (diagnostics only: the step passes
-     * all three). */
+    long row = (d == 2) ? n : n * n;      /* elements per row of axis 0 */
+    long N = lines * n, Nout = lines * nrow;
+    long Nin = N + (ghost ? 2 * row : 0); /* per component of u and w */
+    long base0 = ghost ? row : 0;          /* line 0 of the own rows, in u and w */
     if (!w || c_adv == 0.0) w = u, c_adv = 0.0;
-    if (!f || c_f == 0.0) f = u, c_f = 0.0;
+    int f_is_u = (!f || c_f == 0.0);
+    if (f_is_u) c_f = 0.0;
     int flags = 1 | ((c_nb != 0.0) << 1) | 4;
     /* The offsets the stencils read: x, x +- e_a, x - e_a + e_b (a != b). */
     int used[1 + 2 * MAXD + MAXD * MAXD], nused = 0, offs[1 + 2 * MAXD + MAXD * MAXD][3];
@@ -160,26 +156,29 @@ CLONES void fsi_rhs(int d, long n, int staggered, double *out, long nrow, const 
     }
     line_t R;
     for (long L = 0; L < lines; L++) {
-        /* Element offsets of the periodic neighbour lines along the leading axes. */
-        long m[2] = {(d == 2) ? L : L / n, (d == 2) ? 0 : L % n}, step[2] = {(d == 2) ? n : n * n, n};
+        /* Element offsets of the neighbour lines along the leading axes: periodic, except
+         * axis 0 of a slab (its ghost rows are there). */
+        long m[2] = {L / (row / n), (d == 2) ? 0 : L % n}, step[2] = {row, n};
         long plus[2], minus[2];
         for (int a = 0; a < d - 1; a++) {
-            plus[a] = (m[a] == n - 1) ? -(n - 1) * step[a] : step[a];
-            minus[a] = (m[a] == 0) ? (n - 1) * step[a] : -step[a];
+            int wrap = !(ghost && a == 0);
+            plus[a] = (wrap && m[a] == n - 1) ? -(n - 1) * step[a] : step[a];
+            minus[a] = (wrap && m[a] == 0) ? (n - 1) * step[a] : -step[a];
         }
+        long base = base0 + L * n;
         for (int q = 0; q < nused; q++) {
-            long delta = L * n;
+            long delta = base;
             for (int a = 0; a < d - 1; a++)
                 delta += (offs[q][a] > 0) ? plus[a] : (offs[q][a] < 0) ? minus[a] : 0;
             long shift = offs[q][d - 1];
             for (int c = 0; c < d; c++) {
-                ref_t ru = {u + c * N + delta, shift}, rw = {w + c * N + delta, shift};
+                ref_t ru = {u + c * Nin + delta, shift}, rw = {w + c * Nin + delta, shift};
                 R.u[c][used[q]] = ru;
                 R.w[c][used[q]] = rw;
             }
         }
         for (int c = 0; c < d; c++) {
-            ref_t rf = {f + c * N + L * n, 0};
+            ref_t rf = {f_is_u ? u + c * Nin + base : f + c * N + L * n, 0};
             R.f[c] = rf;
         }
         if (d == 2 && !staggered) {
@@ -192,6 +191,23 @@ CLONES void fsi_rhs(int d, long n, int staggered, double *out, long nrow, const 
             DISPATCH(3, 1)
         }
     }
+}
+
+/* For each component u_i of u (all d of them; vector arrays only), with x +- e_j the periodic
+ * neighbours:
+ *
+ *   out_i = a_v u_i + c_nb sum_j (u_i(x + e_j) + u_i(x - e_j)) + c_f f_i
+ *         + c_adv sum_j [F_ij(x) w_i(x + e_j) - F_ij(x - e_j) w_i(x - e_j)],
+ *   F_ij(x) = w_j(x) + w_j(x + e_s),   s = j (collocated) or s = i (staggered).
+ *
+ * Terms whose coefficient is 0 are skipped (their arrays may then be NULL). out must not
+ * overlap u, w or f. Its grid lines are nrow >= n doubles apart (n + 2: the padded layout of
+ * an in-place real FFT, which writes the spectrum over the right-hand side); the inputs are
+ * dense. */
+CLONES void fsi_rhs(int d, long n, int staggered, double *out, long nrow, const double *u, const double *w,
+             const double *f, double a_v, double c_nb, double c_f, double c_adv)
+{
+    rhs_lines(d, n, (d == 2) ? n : n * n, 0, staggered, out, nrow, u, w, f, a_v, c_nb, c_f, c_adv);
 }
 
 /* The Fourier-space solve works on a box of the spectral grid (the whole of it in serial, a
