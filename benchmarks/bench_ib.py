@@ -20,6 +20,7 @@ import numpy as np
 
 from fsi.fluid.grid import PeriodicGrid
 from fsi.ib import KERNELS, Markers
+from fsi.ib.sampling import bridge
 
 CASES = ((2, 256, 1_000, 1.0), (2, 256, 10_000, None), (3, 64, 20_000, 30.0))
 DEFAULT_KERNELS = "peskin4,cbs43,cbs54"
@@ -62,6 +63,36 @@ def main(argv=None):
                 total = row(kernel, layout, case, args.repeat, collocated_total)
                 if layout == "collocated":
                     collocated_total[kernel, case] = total
+    sampled(args.repeat)
+
+
+def sampled(repeat, n=256, M=1000):
+    """Facet sampling (fsi.ib.sampling) on a closed curve of M markers at ~h/2, peskin4: the plain
+    bridge, four facets stretched to ~1.8 h (the seed's jump at n = 128, sampled at the default
+    3/4 h), and every facet sampled (spacing h/4)."""
+    grid = PeriodicGrid(n, 1.0, 2)
+    h, r = grid.h, M * 0.5 * grid.h / (2 * np.pi)
+    t = 2 * np.pi * np.arange(M) / M
+    for j in range(4):  # open four gaps of ~1.8 h, as the seed's jump does
+        t[(j * M) // 4 + 1:] += 1.3 * h / r
+    t *= 2 * np.pi / (t[-1] + 2 * np.pi / M)
+    X = 0.5 + r * np.column_stack([np.cos(t), np.sin(t)])
+    facets = np.column_stack([np.arange(M), (np.arange(M) + 1) % M])
+    rng = np.random.default_rng(0)
+    v, F = rng.standard_normal(grid.vector_shape), rng.standard_normal((M, 2))
+    print(f"\nfacet sampling, 2D n = {n}, closed curve of M = {M} markers, peskin4 (build + interpolate + spread, ms)")
+    for label, spacing in (("no facet sampled", 0.75 * h), ("4 stretched facets", 0.75 * h), ("every facet", 0.25 * h)):
+        Y = 0.5 + r * np.column_stack([np.cos(2 * np.pi * np.arange(M) / M), np.sin(2 * np.pi * np.arange(M) / M)]) \
+            if label == "no facet sampled" else X
+
+        def once(Y=Y, spacing=spacing):
+            b = bridge(lambda P: Markers(grid, P), Y, facets, spacing)
+            b.interpolate(v)
+            b.spread(F)
+            return b
+        b = once()
+        Q = len(b.samples) if hasattr(b, "samples") else M
+        print(f"{label:>20}: {best_ms(once, repeat):8.3f}   ({Q} bridge points)")
 
 
 def row(kernel, layout, case, repeat, collocated_total):

@@ -74,8 +74,17 @@ def check_bridge(grid, X, facets, spacing, kernel, layout):
     """The sampled bridge's identities, to round-off (both dimensions)."""
     b = bridge(lambda Y: Markers(grid, Y, kernel, layout), X, facets, spacing)
     assert isinstance(b, SampledMarkers) and b.M == len(X)
-    B, A, W = sampling(X, facets, spacing)
-    assert np.allclose(B.sum(axis=1), 1.0, atol=1e-15) and np.allclose(A.sum(axis=1), 1.0, atol=1e-14)
+    s = sampling(X, facets, spacing)
+    B, W = s.B, s.W
+    Q = B.shape[0]
+    assert np.allclose(B.sum(axis=1), 1.0, atol=1e-15)
+    # Constants average to themselves; the unsampled markers keep their own values exactly.
+    assert np.allclose(s.average(np.ones((Q, 1))), 1.0, rtol=0, atol=1e-14)
+    u = np.random.default_rng(2).standard_normal((Q, grid.dim))
+    rest = np.setdiff1d(np.arange(len(X)), s.S)
+    assert np.array_equal(s.average(u)[rest], u[rest])
+    F0 = np.random.default_rng(3).standard_normal((len(X), grid.dim))
+    assert np.array_equal(s.distribute(F0)[rest], F0[rest])
     d = grid.dim
     rng = np.random.default_rng(1)
     v = rng.standard_normal(grid.vector_shape)
@@ -145,5 +154,5 @@ def test_fe_solid_facets_and_the_seed_jump():
     length = np.linalg.norm(X[facets[:, 1]] - X[facets[:, 0]], axis=1)
     long = np.flatnonzero(length > case.ib.sample_spacing * h)
     assert long.size == 4 and 1.5 * h < length.max() < 2.0 * h, length.max() / h
-    B, A, W = sampling(X, facets, case.ib.sample_spacing * h)
+    B = sampling(X, facets, case.ib.sample_spacing * h).B
     assert B.shape[0] - M == sum(int(np.ceil(length[f] / (0.75 * h))) - 1 for f in long)

@@ -19,7 +19,8 @@ is sampled keeps U_a = u(X_a), G_a = F_a exactly, and with no long facet the bri
 plain :class:`~fsi.ib.Markers` (:func:`bridge` returns that very object).
 
 Measured (collagen case I, staggered cbs54, 1 ms; README): the seed's area drift at n = 64 /
-128 falls from 0.038 / 0.055% to 0.026 / see README with ``ib.sample_spacing = 0.75``.
+128 falls from 0.038 / 0.055% to 0.026 / 0.020% with ``ib.sample_spacing = 0.75`` (the
+default), which samples only the four facets the jump stretches.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import math
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 
 def _lattice(nv: int, k: int):
@@ -74,14 +76,46 @@ def _longest_edge(P):
                   axis=0)
 
 
-def sampling(X: np.ndarray, facets: np.ndarray, spacing: float):
-    """(B, A, W) for markers X (M, dim) whose boundary is ``facets`` (F, nv) of marker
-    indices, every facet cut so that no sample gap exceeds ``spacing``; None when no facet
-    needs it.
+class Sampling:
+    """The samples of a boundary and the two maps through them (module docstring).
 
-    B (Q, M) places the samples (rows 0..M-1: the markers themselves), W (Q,) are their
-    quadrature weights (summing to the boundary's measure), A (M, Q) averages back.
+    ``B`` (Q, M) places the samples (rows 0..M-1: the markers themselves), ``W`` (Q,) are their
+    quadrature weights (summing to the boundary's measure). ``average(u)`` is U = M⁻¹ Bᵀ W u
+    (M = Bᵀ W B, factorised once, on the markers of long facets only: the others' rows are
+    unit rows, and they get U_a = u_a exactly); ``distribute(F)`` is its transpose
+    G = W B M⁻¹ F (G_a = F_a exactly where no facet of a is sampled).
     """
+
+    def __init__(self, B, W, S):
+        self.B, self.W, self.S = B, W, S
+        self.M = B.shape[1]
+        BS = B[:, S].tocsr()
+        self._touch = np.flatnonzero(np.diff(BS.indptr))  # the samples on long facets (and their corners)
+        self._BS = BS[self._touch]
+        self._W_touch = W[self._touch]
+        mass = (self._BS.T @ sp.diags(self._W_touch) @ self._BS).tocsc()
+        self._lu = spla.splu(mass)
+
+    def average(self, u):
+        """U (M, dim) from the samples' values u (Q, dim)."""
+        U = np.array(u[: self.M], dtype=float)
+        U[self.S] = self._lu.solve(np.ascontiguousarray(self._BS.T @ (self._W_touch[:, None] * u[self._touch])))
+        return U
+
+    def distribute(self, F):
+        """G (Q, dim): the samples' forces from the markers' F (M, dim); the transpose of average."""
+        F = np.asarray(F, dtype=float)
+        G = np.zeros((self.B.shape[0], F.shape[1]))
+        G[: self.M] = F
+        z = self._lu.solve(np.ascontiguousarray(F[self.S]))
+        G[self._touch] = self._W_touch[:, None] * (self._BS @ z)
+        return G
+
+
+def sampling(X: np.ndarray, facets: np.ndarray, spacing: float):
+    """The :class:`Sampling` of markers X (M, dim) whose boundary is ``facets`` (F, nv) of
+    marker indices, every facet cut so that no sample gap exceeds ``spacing``; None when no
+    facet needs it."""
     X = np.asarray(X, dtype=float)
     facets = np.asarray(facets, dtype=np.int64)
     M, nv = len(X), facets.shape[1]
@@ -114,41 +148,24 @@ def sampling(X: np.ndarray, facets: np.ndarray, spacing: float):
     rows = np.concatenate([np.arange(M), np.repeat(M + np.arange(n_in), nv)])
     cols = np.concatenate([np.arange(M), corners.ravel()])
     B = sp.csr_matrix((np.concatenate([np.ones(M), bary.ravel()]), (rows, cols)), shape=(M + n_in, M))
+    B.eliminate_zeros()  # a sample on a triangle's edge has no weight on the opposite corner
     W = np.concatenate([W_nodes, W_in])
-    # Only the markers of long facets couple (the others' rows of B are unit rows): M's block
-    # on them, S, dense -- its inverse couples a chain of sampled facets fully anyway -- and
-    # the identity elsewhere. At the default spacing S is a few markers (the stretched facets).
-    S = np.unique(facets[long])
-    if S.size > 4000:
-        raise ValueError(f"facet sampling couples {S.size} markers (at most 4000): the boundary facets are "
-                         f"longer than the sample spacing {spacing!r} almost everywhere; refine the mesh or "
-                         f"raise ib.sample_spacing")
-    local = np.full(M, -1)
-    local[S] = np.arange(S.size)
-    Bs = np.zeros((n_in, S.size))
-    np.add.at(Bs, (np.repeat(np.arange(n_in), nv), local[corners.ravel()]), bary.ravel())
-    BtW_in = Bs.T * W_in  # (S, n_in)
-    A_S = np.linalg.solve(np.diag(W_nodes[S]) + BtW_in @ Bs, np.hstack([np.diag(W_nodes[S]), BtW_in]))
-    A_S = sp.coo_matrix(A_S)
-    to_col = np.concatenate([S, M + np.arange(n_in)])
-    rest = np.setdiff1d(np.arange(M), S)
-    A = sp.csr_matrix((np.concatenate([np.ones(rest.size), A_S.data]),
-                       (np.concatenate([rest, S[A_S.row]]), np.concatenate([rest, to_col[A_S.col]]))),
-                      shape=(M, M + n_in))
-    return B, A, W
+    # Only the markers of long facets couple: M's block on them is factorised (sparse: a
+    # facet couples its corners only), the others keep their own values.
+    return Sampling(B, W, np.unique(facets[long]))
 
 
 class SampledMarkers:
     """The bridge through facet samples (module docstring): ``interpolate`` and ``spread`` take
     and return marker arrays (M, dim), as :class:`~fsi.ib.Markers` does; ``inner`` is the plain
-    bridge at the samples."""
+    bridge at the samples, ``sampling`` the :class:`Sampling`."""
 
-    def __init__(self, inner, B, A, M):
-        self.inner, self._B, self._A, self._M = inner, B, A, M
+    def __init__(self, inner, sampling: Sampling):
+        self.inner, self.sampling = inner, sampling
 
     @property
     def M(self) -> int:
-        return self._M
+        return self.sampling.M
 
     @property
     def samples(self) -> np.ndarray:
@@ -156,7 +173,7 @@ class SampledMarkers:
         return self.inner.X
 
     def interpolate(self, v, out=None) -> np.ndarray:
-        U = self._A @ self.inner.interpolate(v)
+        U = self.sampling.average(self.inner.interpolate(v))
         if out is None:
             return U
         out[...] = U
@@ -164,9 +181,9 @@ class SampledMarkers:
 
     def spread(self, F, out=None) -> np.ndarray:
         F = np.asarray(F, dtype=float)
-        if F.shape != (self._M, self.inner.X.shape[1]):
-            raise ValueError(f"forces F must have shape {(self._M, self.inner.X.shape[1])}, got shape {F.shape}")
-        return self.inner.spread(self._A.T @ F, out=out)
+        if F.shape != (self.M, self.inner.X.shape[1]):
+            raise ValueError(f"forces F must have shape {(self.M, self.inner.X.shape[1])}, got shape {F.shape}")
+        return self.inner.spread(self.sampling.distribute(F), out=out)
 
 
 def bridge(make, X, facets=None, spacing=None):
@@ -177,5 +194,4 @@ def bridge(make, X, facets=None, spacing=None):
     s = sampling(X, facets, spacing)
     if s is None:
         return make(X)
-    B, A, _ = s
-    return SampledMarkers(make(B @ X), B, A, len(X))
+    return SampledMarkers(make(s.B @ X), s)
