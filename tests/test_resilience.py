@@ -165,6 +165,14 @@ def test_kill9_then_resume_gives_the_same_series(tmp_path, serial_reference):
     check_kill_and_resume(tmp_path, collagen_case(*SERIAL_SETS), serial_reference, every=40, ranks=1)
 
 
+def test_kill9_then_resume_with_facet_sampling(tmp_path):
+    # Most facets carry bridge points at this spacing: the sampling is rebuilt from the
+    # positions every step, so a resumed run must still be the uninterrupted one.
+    case = collagen_case("time.t_end=1.2e-3", "output.checkpoint_every=40", "ib.sample_spacing=0.3")
+    run_case(case, tmp_path / "ref")
+    check_kill_and_resume(tmp_path, case, tmp_path / "ref" / "series.csv", every=40, ranks=1)
+
+
 def test_kill9_then_resume_on_two_ranks(tmp_path):
     # About 4 s per run of these 148 steps on two shared cores.
     case = collagen_case("time.t_end=6e-4", "output.checkpoint_every=20")
