@@ -61,6 +61,8 @@ def test_study_quick_draws_both_figures(tmp_path):
     out = fsi_cli("study", "collagen", "--quick", "-o", str(tmp_path), "--set", "fluid.n=32")
     assert out.returncode == 0, out.stdout + out.stderr
     assert "E/E0 0.28ms" in out.stdout and "V (1.00 M)" in out.stdout
+    # 0.3 ms holds under two oscillation periods: the table says so instead of printing nan.
+    assert "nan" not in out.stdout and "under two periods" in out.stdout, out.stdout
     for fig in ("fig2_energy_ratio.png", "fig1_snapshots.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
     (tmp_path / "fig1_snapshots.png").unlink()

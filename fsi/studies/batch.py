@@ -7,6 +7,8 @@ A failed case does not stop the others; its log tail is reported.
 
 from __future__ import annotations
 
+import math
+
 import os
 import subprocess
 import sys
@@ -103,7 +105,10 @@ def summary_table(summaries: list[dict], labels: dict[str, str] | None = None) -
            f"{'E/E0 end':>10}{'area drift':>12}{'wall (s)':>10}"
     rows = [head, "-" * len(head)]
     for s in summaries:
+        period = f"{s['period'] * 1e3:>13.4f}" if math.isfinite(s["period"]) else f"{'-':>13}"
         rows.append(f"{labels.get(s['name'], s['name']):<12}{s['n']:>5}{s['dt']:>11.3e}{s['steps']:>7}"
-                    f"{s['period'] * 1e3:>13.4f}{s['ratio_028ms']:>13.4f}{s['ratio_end']:>10.4f}"
+                    f"{period}{s['ratio_028ms']:>13.4f}{s['ratio_end']:>10.4f}"
                     f"{s['area_drift_end'] * 100:>11.3f}%{s['wall_seconds']:>10.1f}")
+    if any(not math.isfinite(s["period"]) for s in summaries):
+        rows.append("period -: the run holds under two periods of the shape oscillation (t_end too short)")
     return "\n".join(rows)
