@@ -134,6 +134,9 @@ class QuasiStaticSolid:
         self._set_up_boundary(dirichlet_tags)
         self._b = fem_petsc.create_vector(self._residual_form)
         self._A = fem_petsc.create_matrix(self._jacobian_form)
+        # The tangent without the boundary rows and columns eliminated: its mat-vec lifts a
+        # boundary increment into the interior's right-hand side (see _predict).
+        self._A_full = None  # made at the first tangent assembly
         self._A.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
         self._set_up_snes(petsc_prefix)
 
@@ -155,6 +158,7 @@ class QuasiStaticSolid:
         self._secant = []  # [(boundary increment, correction beyond the tangent)], last two
         self._dx = self._x.duplicate()
         self._f0 = self._b.duplicate()
+        self._lift = self._b.duplicate()
         self._fnorms = []
         self._jac_ready = self._stale = False
         self._extra_its = 0
@@ -269,12 +273,14 @@ class QuasiStaticSolid:
         ksp = snes.getKSP()
         ksp.setType("preonly")
         pc = ksp.getPC()
-        pc.setType("lu")
-        # Serial: PETSc's own LU with nested dissection (measured faster than MUMPS
-        # here, both to factor and to back-substitute); parallel: SuperLU_DIST, else MUMPS.
+        # The boundary rows and columns are eliminated, so the tangent is symmetric. Serial:
+        # PETSc's own Cholesky with nested dissection (measured at n = 128, 19 488 dofs: factor
+        # 157 ms, back-solve 1.45 ms, against LU's 114 / 4.95 ms and MUMPS's, CHOLMOD's and
+        # UMFPACK's 118-151 / 2.0-3.2 ms); parallel: SuperLU_DIST's LU, else MUMPS's.
         # MUMPS schedules its parallel factorisation dynamically: measured, one 2-rank run in
         # three of the same case differed from the others by round-off from some step on, so
         # a resumed run could not be bitwise the uninterrupted one; SuperLU_DIST never did.
+        pc.setType("cholesky" if self.comm.size == 1 else "lu")
         if self.comm.size == 1:
             pc.setFactorSolverType("petsc")
             pc.setFactorOrdering("nd")
@@ -324,8 +330,12 @@ class QuasiStaticSolid:
         A.zeroEntries()
         fem_petsc.assemble_matrix(A, self._jacobian_form)
         A.assemble()
-        # Rows only: the columns keep the coupling that carries du_b into the interior.
-        A.zeroRows(self._own_rows_global, diag=self._k)
+        if self._A_full is None:
+            self._A_full = A.duplicate(copy=True)
+        else:
+            A.copy(self._A_full, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        # Rows and columns: symmetric (Cholesky); _predict carries du_b into the interior.
+        A.zeroRowsColumns(self._own_rows_global, diag=self._k)
 
     def _convergence_test(self, snes, it, norms):
         xnorm, step, fnorm = norms
@@ -431,12 +441,20 @@ class QuasiStaticSolid:
         if self._cached_b is None:
             self._assemble(x, self._b)
             self._cached_b = self._b.getArray().copy()
-        f0 = self._f0.getArray()
-        f0[:] = self._cached_b
-        f0[self._own_rows] = self._k * (x.getArray(readonly=True)[self._own_rows] - self._g)
-        self._f0.stateIncrease()
         self._fnorms = []
         self._jacobian_callback(None, x, self._A, self._A)
+        # F0: the kept residual, boundary rows k (x_b - g); the interior rows less K_ib (x_b - g),
+        # the coupling the eliminated columns no longer carry (K_ii dx_i = F_i - K_ib dx_b).
+        gap = x.getArray(readonly=True)[self._own_rows] - self._g
+        lift = self._dx.getArray()
+        lift[:] = 0.0
+        lift[self._own_rows] = gap
+        self._dx.stateIncrease()
+        self._A_full.mult(self._dx, self._lift)
+        f0 = self._f0.getArray()
+        f0[:] = self._cached_b - self._lift.getArray(readonly=True)
+        f0[self._own_rows] = self._k * gap
+        self._f0.stateIncrease()
         ksp = self.snes.getKSP()
         ksp.setOperators(self._A, self._A)
         ksp.solve(self._f0, self._dx)
