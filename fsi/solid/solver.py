@@ -516,10 +516,11 @@ class QuasiStaticSolid:
         self._secant = (self._secant + [(u_b - self._g_prev, arr - tangent)])[-2:]
         # A reused tangent is refreshed at the next solve (at the converged state) when
         # it left SNES more than REFRESH_ITERATIONS iterations, or when the iterations since
-        # the last refresh add up to REFRESH_BUDGET. A refresh (assembly + LU) costs about
-        # 20-30 back-solves here: in the collagen study (n = 128, steps moving the boundary by
-        # ~h/4) keeping the tangent for up to 6 iterations a solve halves the solid's cost
-        # against refreshing after 1, with E/E0 equal to 1e-8 (measured over 300 steps).
+        # the last refresh add up to REFRESH_BUDGET. A refresh (assembly + factorisation) costs
+        # 20-30 LU back-solves or ~100 Cholesky ones here: in the collagen study (n = 128, steps
+        # moving the boundary by ~h/4) keeping the tangent for up to 6 iterations a solve halves
+        # the solid's cost against refreshing after 1, with E/E0 equal to 1e-8 (measured over 300
+        # steps, LU); with Cholesky 6/96 is still the best of 4/48, 6/96, 10/200 (case II, 1 ms).
         its = self.snes.getIterationNumber()
         self._extra_its += its
         self._stale = self.reuse_jacobian and (its > REFRESH_ITERATIONS or self._extra_its >= REFRESH_BUDGET)
