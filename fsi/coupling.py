@@ -62,7 +62,6 @@ class CoupledSolver:
         # A structure with facets (``structure.facets``) gets bridge points on those longer than
         # sample_spacing (fsi.ib.sampling); the others, and every facet when it is None, none.
         facets = getattr(structure, "facets", None)
-        self.sample_spacing = sample_spacing
         self._bridge = lambda X: sampling.bridge(make, X, facets, sample_spacing)
         self.v = np.zeros(shape) if v0 is None else np.array(v0, dtype=float)
         if self.v.shape != shape:

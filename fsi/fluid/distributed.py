@@ -46,13 +46,12 @@ from mpi4py_fft import PFFT
 
 from fsi.fluid import native
 from fsi.fluid.grid import PeriodicGrid
-from fsi.fluid.navier_stokes import _non_negative, _positive
-from fsi.fluid.operators import SCHEMES
+from fsi.fluid.navier_stokes import _positive, _Stepper
 
 _EFFORTS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUSTIVE")
 
 
-class DistributedNavierStokes:
+class DistributedNavierStokes(_Stepper):
     """Incompressible Navier-Stokes on a periodic grid split in slabs along axis 0 over ``comm``.
 
     ``ns = DistributedNavierStokes(grid, density, viscosity, comm, scheme="collocated")``; then
@@ -67,10 +66,7 @@ class DistributedNavierStokes:
         comm = MPI.COMM_WORLD if comm is None else comm
         if not isinstance(comm, MPI.Intracomm):
             raise ValueError(f"comm must be an mpi4py intracommunicator, got {comm!r}")
-        if not isinstance(grid, PeriodicGrid):
-            raise ValueError(f"grid must be a PeriodicGrid, got {grid!r}")
-        if not isinstance(scheme, str) or scheme not in SCHEMES:
-            raise ValueError(f"scheme must be one of {tuple(SCHEMES)}, got {scheme!r}")
+        super().__init__(grid, density, viscosity, scheme)
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
             raise ValueError(f"threads must be a positive integer, got {threads!r}")
         if planner_effort not in _EFFORTS:
@@ -79,13 +75,7 @@ class DistributedNavierStokes:
         if grid.n < 2 * P:
             raise ValueError(f"a slab decomposition of n = {grid.n} over P = {P} ranks needs n >= 2 P "
                              f"(every rank owns a row of axis 0 and of the spectral axis 1)")
-        self.grid = grid
         self.comm = comm
-        self.density = _positive("density", density)
-        self.viscosity = _non_negative("viscosity", viscosity)
-        self.nu = self.viscosity / self.density
-        self.ops = SCHEMES[scheme](grid)
-        self.scheme = self.ops.scheme
         self.threads = int(threads)
         d, n = grid.dim, grid.n
 
@@ -122,8 +112,6 @@ class DistributedNavierStokes:
 
         # The spectral box's symbols: the serial table restricted to this rank's index ranges.
         self._box = native.spectral_box(self.ops.symbol_table(), self._spec_slice)
-        self._ag = self._box.empty_factors()
-        self._ag_dt = None  # the solve's factors, computed when dt changes (see step)
 
         # Ghost exchange: all d components' row in one strided datatype (d blocks of a row,
         # stride one component). Neighbours on the periodic ring of ranks.
@@ -138,7 +126,7 @@ class DistributedNavierStokes:
         lib = native.slab_library()
         self._rhs = functools.partial(lib.fsi_rhs_slab, d, n, m0, int(self.ops.staggered),
                                       self._rhs_buf.ctypes.data)
-        self._solve = self._box.solver(self._U, self._ag)
+        self._solve = self._box.step_solver(self._U, self.nu, 1.0 / self._size)
 
     # -- layout -------------------------------------------------------------------------------
     def local_slice(self):
@@ -177,9 +165,6 @@ class DistributedNavierStokes:
             f = self._f_in
         d, h = self.grid.dim, self.grid.h
         q = 0.5 * dt * self.nu
-        if dt != self._ag_dt:
-            self._box.factors(q, 1.0 / self._size, out=self._ag)
-            self._ag_dt = dt
         pv, ph, pf = self._v_pad.ctypes.data, self._h_pad.ctypes.data, f.ctypes.data
 
         # Substep 1: rhs = v^n + dt/2 (f/rho - N(v^n)).
@@ -188,7 +173,7 @@ class DistributedNavierStokes:
         self._rhs(pv, pv, pf, 1.0, 0.0, 0.5 * dt / self.density, -0.125 * dt / h)
         self._forward()
         self._check_finite_inputs(v, f)
-        self._solve()
+        self._solve(dt)
         self._backward(self._v_half)
 
         # Substep 2: rhs = (1 + dt/2 nu L_h) v^n + dt (f/rho - N(v^{n+1/2})).
@@ -197,7 +182,7 @@ class DistributedNavierStokes:
         c = q / h**2
         self._rhs(pv, ph, pf, 1.0 - 2 * d * c, c, dt / self.density, -0.25 * dt / h)
         self._forward()
-        self._solve()
+        self._solve(dt)
         self._backward(self._v_new)
         return self._v_half, self._v_new
 

@@ -161,6 +161,19 @@ class SpectralBox:
         """The no-argument-bound kernel call for fixed U and factors (the step's hot path)."""
         return functools.partial(self._solve, U.ctypes.data, *self._ptrs, factors.ctypes.data)
 
+    def step_solver(self, U, nu, scale):
+        """The time step's solve on the fixed array U: a callable of dt doing U <- P A^-1 U scale,
+        A = 1 - dt/2 nu L_h, whose per-mode factors are recomputed only when dt changes."""
+        factors, last = self.empty_factors(), [None]
+        kernel = self.solver(U, factors)
+
+        def solve(dt):
+            if dt != last[0]:
+                self.factors(0.5 * dt * nu, scale, out=factors)
+                last[0] = dt
+            kernel()
+        return solve
+
     def solve(self, U, factors):
         if not (U.dtype == np.complex128 and U.flags.c_contiguous and U.shape == (self.dim, *self.shape)):
             raise ValueError("native kernels need a C-contiguous complex128 array of the box's shape")
@@ -174,11 +187,3 @@ def spectral_box(sym, index_ranges):
     ``slice(0, n//2 + 1)``)."""
     return SpectralBox([sym[j][:, r] for j, r in enumerate(index_ranges)])
 
-
-def solve_project(U, sym, q, scale):
-    """In place on the spectral array U (complex (dim, n, ..., n//2+1)): U <- P A^{-1} U * scale
-    with A = 1 - q lambda and P the projection defined by the per-axis symbols ``sym``
-    ((dim, 3, n): Re D_j, Im D_j, lambda_j); see ``native.c``."""
-    d, n = U.ndim - 1, sym.shape[-1]
-    box = spectral_box(sym, [slice(0, n)] * (d - 1) + [slice(0, n // 2 + 1)])
-    return box.solve(U, box.factors(q, scale))

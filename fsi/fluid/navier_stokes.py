@@ -77,7 +77,24 @@ def _non_negative(name, value):
     return value
 
 
-class NavierStokes:
+class _Stepper:
+    """What both steppers (this serial one and fsi.fluid.distributed's) share: the checked
+    physical parameters and the scheme's operators."""
+
+    def __init__(self, grid: PeriodicGrid, density: float, viscosity: float, scheme: str):
+        if not isinstance(grid, PeriodicGrid):
+            raise ValueError(f"grid must be a PeriodicGrid, got {grid!r}")
+        if not isinstance(scheme, str) or scheme not in SCHEMES:
+            raise ValueError(f"scheme must be one of {tuple(SCHEMES)}, got {scheme!r}")
+        self.grid = grid
+        self.density = _positive("density", density)
+        self.viscosity = _non_negative("viscosity", viscosity)
+        self.nu = self.viscosity / self.density
+        self.ops = SCHEMES[scheme](grid)
+        self.scheme = self.ops.scheme
+
+
+class NavierStokes(_Stepper):
     """Incompressible Navier-Stokes, constant density and viscosity, periodic box.
 
     ``ns = NavierStokes(grid, density, viscosity, scheme="collocated", threads=1)``; then
@@ -98,16 +115,7 @@ class NavierStokes:
 
     def __init__(self, grid: PeriodicGrid, density: float, viscosity: float, *, scheme: str = "collocated",
                  threads: int = 1, planner_effort: str = "FFTW_MEASURE"):
-        if not isinstance(grid, PeriodicGrid):
-            raise ValueError(f"grid must be a PeriodicGrid, got {grid!r}")
-        if not isinstance(scheme, str) or scheme not in SCHEMES:
-            raise ValueError(f"scheme must be one of {tuple(SCHEMES)}, got {scheme!r}")
-        self.grid = grid
-        self.density = _positive("density", density)
-        self.viscosity = _non_negative("viscosity", viscosity)
-        self.nu = self.viscosity / self.density
-        self.ops = SCHEMES[scheme](grid)
-        self.scheme = self.ops.scheme
+        super().__init__(grid, density, viscosity, scheme)
         self.threads = threads
         self._fft = VectorFFT(grid.vector_shape, threads=threads, planner_effort=planner_effort)
         self._sym = self.ops.symbol_table()
@@ -121,16 +129,13 @@ class NavierStokes:
         self._v_in = np.empty(grid.vector_shape)
         self._f_in = np.empty(grid.vector_shape)
         # The C kernels bound to those buffers (built or loaded now, not in the first step):
-        # a step passes only its inputs' addresses (see native.rhs, native.solve_project).
+        # a step passes only its inputs' addresses (see native.rhs, native.SpectralBox).
         lib = native.library()
         self._rhs = functools.partial(lib.fsi_rhs, grid.dim, grid.n, int(self.ops.staggered),
                                       self._fft.physical.ctypes.data, self._fft.row)
-        # The solve's per-mode factors depend on dt only: computed when dt changes (see step).
         n = grid.n
         self._box = native.spectral_box(self._sym, [slice(0, n)] * (grid.dim - 1) + [slice(0, n // 2 + 1)])
-        self._ag = self._box.empty_factors()
-        self._ag_dt = None
-        self._solve = self._box.solver(self._fft.spectral, self._ag)
+        self._solve = self._box.step_solver(self._fft.spectral, self.nu, 1.0 / self._fft.size)
         self._p_half = self._v_half.ctypes.data
 
     @property
@@ -156,9 +161,6 @@ class NavierStokes:
         forward FFT gives for free; the step then raises before writing either output.
         """
         dt = _positive("dt", dt)
-        if dt != self._ag_dt:
-            self._box.factors(0.5 * dt * self.nu, 1.0 / self._fft.size, out=self._ag)
-            self._ag_dt = dt
         v = self._readable("v", v, self._v_in)
         f = self._readable("f", f, self._f_in)
         fft, pv, pf = self._fft, v.ctypes.data, f.ctypes.data
@@ -169,7 +171,7 @@ class NavierStokes:
         self._rhs(pv, pv, pf, 1.0, 0.0, 0.5 * dt / self.density, -0.125 * dt / h)
         fft.forward()
         self._check_finite_inputs(v, f)
-        self._solve()
+        self._solve(dt)
         self._backward_half()
 
         # Substep 2: rhs = (1 + dt/2 nu L_h) v^n + dt (f/rho - N(v^{n+1/2})),
@@ -177,7 +179,7 @@ class NavierStokes:
         c = q / h**2
         self._rhs(pv, self._p_half, pf, 1.0 - 2 * d * c, c, dt / self.density, -0.25 * dt / h)
         fft.forward()
-        self._solve()
+        self._solve(dt)
         self._backward_new()
         return self._v_half, self._v_new
 
@@ -204,7 +206,7 @@ class NavierStokes:
         v = self._field("v", v)
         np.copyto(self._fft.physical, v)
         self._fft.forward()
-        native.solve_project(self._fft.spectral, self._sym, 0.0, 1.0 / self._fft.size)
+        self._box.solve(self._fft.spectral, self._box.factors(0.0, 1.0 / self._fft.size))
         return np.array(self._fft.backward(self._fft.empty_physical()))
 
     def kinetic_energy(self, v):

@@ -150,10 +150,11 @@ LAYOUTS = ("collocated", "staggered")
 
 class _Bridge:
     """What every bridge shares: the kernel and layout checks, the wrapped positions, the
-    read-only views and the component loops. Subclasses build ``self._ops`` (one operator per
-    velocity component, columns the grid points they hold) in ``_component_operators``."""
+    read-only views, the operators (one per velocity component) and the component loops. A
+    subclass may set ``_assembler(grid, M, factors)`` to keep only some columns (the distributed
+    bridge: its slab's)."""
 
-    def __init__(self, grid: PeriodicGrid, X, kernel, layout: str):
+    def __init__(self, grid: PeriodicGrid, X, kernel="peskin4", layout: str = "collocated"):
         _check_grid(grid)
         self._kernel = get_kernel(kernel)
         if layout not in LAYOUTS:
@@ -257,9 +258,6 @@ class Markers(_Bridge):
     (interpolate at X^n, spread and interpolate at X^{n+1/2}); immutable objects make it
     impossible to apply an operator that no longer matches its positions.
     """
-
-    def __init__(self, grid: PeriodicGrid, X, kernel="peskin4", layout: str = "collocated"):
-        super().__init__(grid, X, kernel, layout)
 
     @property
     def operator(self) -> sp.csr_matrix:

@@ -31,6 +31,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from fsi.ib.markers import _check_array
+
 
 def _lattice(nv: int, k: int):
     """Barycentric lattice of a simplex with nv = 2 or 3 vertices cut into k parts a side:
@@ -180,9 +182,7 @@ class SampledMarkers:
         return out
 
     def spread(self, F, out=None) -> np.ndarray:
-        F = np.asarray(F, dtype=float)
-        if F.shape != (self.M, self.inner.X.shape[1]):
-            raise ValueError(f"forces F must have shape {(self.M, self.inner.X.shape[1])}, got shape {F.shape}")
+        F = _check_array("forces F", F, (self.M, self.inner.X.shape[1]))
         return self.inner.spread(self.sampling.distribute(F), out=out)
 
 

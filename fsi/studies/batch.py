@@ -8,7 +8,6 @@ A failed case does not stop the others; its log tail is reported.
 from __future__ import annotations
 
 import math
-
 import os
 import subprocess
 import sys
