@@ -62,7 +62,7 @@ class DistributedNavierStokes(_Stepper):
     """
 
     def __init__(self, grid: PeriodicGrid, density: float, viscosity: float, comm=None, *,
-                 scheme: str = "collocated", threads: int = 1, planner_effort: str = "FFTW_MEASURE"):
+                 scheme: str = "collocated", threads: int = 1, planner_effort: str = "FFTW_ESTIMATE"):
         comm = MPI.COMM_WORLD if comm is None else comm
         if not isinstance(comm, MPI.Intracomm):
             raise ValueError(f"comm must be an mpi4py intracommunicator, got {comm!r}")
@@ -79,6 +79,11 @@ class DistributedNavierStokes(_Stepper):
         self.threads = int(threads)
         d, n = grid.dim, grid.n
 
+        # FFTW_ESTIMATE by default: FFTW_MEASURE's timed choice varied between two processes
+        # (even replaying cached wisdom), so one 2-rank run in about 20 differed from the others by
+        # round-off from the first step on, and a resumed run could not be bitwise the run it
+        # continues; ESTIMATE's plans were the same in 100 runs of 100 and cost 1% here (2D
+        # n = 128..512, 3D n = 64 on two ranks: the all-to-alls dominate).
         # mpi4py-fft: one transform of the whole vector field (axes 1..d of (d, n, ..., n), the
         # component axis not distributed: grid=(1, -1) puts the slabs on the grid's axis 0), the
         # untransposed axes collapsed into one FFTW call; planned once. The stencil pass writes
