@@ -11,8 +11,8 @@ rank's time over ``--steps`` steps between barriers):
 - ``fft``: the 4 d scalar mpi4py-fft transforms of one distributed step alone;
 - ``eff``: T_dist(1) / (P T_dist(P)), the parallel efficiency; ``vs serial``: T_serial / T_dist(P).
 
-FFTW single-threaded everywhere. The machine has 2 cores and may be shared: efficiencies on
-2 ranks are an upper bound on what the noise lets one see, compare rows run together.
+FFTW single-threaded everywhere; each stepper plans as runs do (``--planner`` overrides). The
+machine has 2 cores and may be shared: efficiencies on 2 ranks are an upper bound on what the noise lets one see, compare rows run together.
 
 ``--coupled``: the coupled 3D case instead (a ball, FE solid, ``--coupled-n`` = 32 by default):
 ``fsi.runner.Run``'s Lai-Peskin step (``CoupledSolver.step``: bridge, solid solve, fluid) on P
@@ -45,6 +45,10 @@ def _fields(grid, seed=0):
     return rng.standard_normal(grid.vector_shape), rng.standard_normal(grid.vector_shape)
 
 
+def _planner(name):
+    return {} if name == "default" else {"planner_effort": name}
+
+
 def worker(dim, n, scheme, steps, repeats, planner, serial):
     """Run under mpirun: print one JSON line (rank 0) with the timings."""
     from mpi4py import MPI
@@ -69,7 +73,7 @@ def worker(dim, n, scheme, steps, repeats, planner, serial):
         return best
 
     if serial and comm.rank == 0:
-        ns = NavierStokes(grid, 1.0, 0.01, scheme=scheme, planner_effort=planner)
+        ns = NavierStokes(grid, 1.0, 0.01, scheme=scheme, **_planner(planner))
         v, f = _fields(grid)
         v = ns.project(v)
         state = {"v": v}
@@ -87,7 +91,7 @@ def worker(dim, n, scheme, steps, repeats, planner, serial):
         del ns, v, f, state
     comm.Barrier()
 
-    ns = DistributedNavierStokes(grid, 1.0, 0.01, comm, scheme=scheme, planner_effort=planner)
+    ns = DistributedNavierStokes(grid, 1.0, 0.01, comm, scheme=scheme, **_planner(planner))
     v, f = _fields(grid)
     vl, fl = ns.project(ns.local_part(v)), ns.local_part(f)
     del v, f
@@ -192,7 +196,9 @@ def main():
     ap.add_argument("--ranks", default="1,2")
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--planner", default="FFTW_MEASURE")
+    ap.add_argument("--planner", default="default",
+                    help="an FFTW planner effort for both steppers; default: each its own (the runs' choice: "
+                         "MEASURE serial, ESTIMATE distributed)")
     ap.add_argument("--serial", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--worker", nargs=3, metavar=("DIM", "N", "SCHEME"), help=argparse.SUPPRESS)
     ap.add_argument("--coupled", action="store_true", help="the coupled 3D ball case instead of the fluid alone")
