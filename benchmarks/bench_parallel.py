@@ -12,7 +12,8 @@ rank's time over ``--steps`` steps between barriers):
 - ``eff``: T_dist(1) / (P T_dist(P)), the parallel efficiency; ``vs serial``: T_serial / T_dist(P).
 
 FFTW single-threaded everywhere; each stepper plans as runs do (``--planner`` overrides). The
-machine has 2 cores and may be shared: efficiencies on 2 ranks are an upper bound on what the noise lets one see, compare rows run together.
+machine has 2 cores and may be shared: efficiencies on 2 ranks are an upper bound on what the
+noise lets one see, compare rows run together.
 
 ``--coupled``: the coupled 3D case instead (a ball, FE solid, ``--coupled-n`` = 32 by default):
 ``fsi.runner.Run``'s Lai-Peskin step (``CoupledSolver.step``: bridge, solid solve, fluid) on P
