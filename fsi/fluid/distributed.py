@@ -44,12 +44,9 @@ import numpy as np
 from mpi4py import MPI
 from mpi4py_fft import PFFT
 
-from fsi.fluid import native
+from fsi.fluid import fft, native
 from fsi.fluid.grid import PeriodicGrid
 from fsi.fluid.navier_stokes import _positive, _Stepper
-
-_EFFORTS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUSTIVE")
-
 
 class DistributedNavierStokes(_Stepper):
     """Incompressible Navier-Stokes on a periodic grid split in slabs along axis 0 over ``comm``.
@@ -67,10 +64,7 @@ class DistributedNavierStokes(_Stepper):
         if not isinstance(comm, MPI.Intracomm):
             raise ValueError(f"comm must be an mpi4py intracommunicator, got {comm!r}")
         super().__init__(grid, density, viscosity, scheme)
-        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-            raise ValueError(f"threads must be a positive integer, got {threads!r}")
-        if planner_effort not in _EFFORTS:
-            raise ValueError(f"planner_effort must be one of {_EFFORTS}, got {planner_effort!r}")
+        fft.check_planning(threads, planner_effort)
         P = comm.Get_size()
         if grid.n < 2 * P:
             raise ValueError(f"a slab decomposition of n = {grid.n} over P = {P} ranks needs n >= 2 P "

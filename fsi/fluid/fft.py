@@ -59,6 +59,14 @@ def save_wisdom(path: Path) -> None:
         pass  # a read-only home costs planning time, not correctness
 
 
+def check_planning(threads, planner_effort) -> None:
+    """FFTW's planning options as every fsi transform takes them (ValueError naming the bad one)."""
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"threads must be a positive integer, got {threads!r}")
+    if planner_effort not in _PLANNER_EFFORTS:
+        raise ValueError(f"planner_effort must be one of {_PLANNER_EFFORTS}, got {planner_effort!r}")
+
+
 class VectorFFT:
     """Batched real FFT over the spatial axes of arrays shaped ``(c, n, ..., n)``.
 
@@ -72,10 +80,7 @@ class VectorFFT:
     """
 
     def __init__(self, shape, threads: int = 1, planner_effort: str = "FFTW_MEASURE"):
-        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-            raise ValueError(f"threads must be a positive integer, got {threads!r}")
-        if planner_effort not in _PLANNER_EFFORTS:
-            raise ValueError(f"planner_effort must be one of {_PLANNER_EFFORTS}, got {planner_effort!r}")
+        check_planning(threads, planner_effort)
         shape = tuple(int(s) for s in shape)
         self.shape = shape
         self.spectral_shape = shape[:-1] + (shape[-1] // 2 + 1,)
