@@ -215,8 +215,9 @@ def test_resume_refuses_another_case_or_no_checkpoint(tmp_path):
 
 @pytest.mark.mpi
 def test_solid_state_round_trip_is_bitwise():
-    """The FE solid's state carries its memory (secant predictor, kept residual, lagged
-    tangent): a solid restored from it solves the next step bitwise as the original."""
+    """The FE solid's state carries its memory (the last solutions its predictor extrapolates,
+    the kept residual, the lagged tangent): a solid restored from it solves the next step
+    bitwise as the original."""
     from fsi.runner import build_structure
 
     case = collagen_case()
