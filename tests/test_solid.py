@@ -195,6 +195,37 @@ def test_newton_quadratic():
     assert slope >= 1.8, (slope, r)
 
 
+@pytest.mark.parametrize("reuse", [False, True])
+def test_predictor_extrapolates_smooth_paths(reuse):
+    """Along an evenly stepped smooth boundary path the predictor extrapolates the last four
+    solutions (order 3): Newton's first residual shrinks like the step to the power >= 3.5 (4 in
+    theory), against 2 (here 2.4) for the tangent step alone (the same solve from the same
+    state with the memory dropped), and the answers agree to tolerance."""
+    m = disk_mesh(spacing=0.05, comm=MPI.COMM_WORLD)
+    solid = QuasiStaticSolid(m, NeoHookean(E=1.0, nu=0.3), rtol=1e-10, reuse_jacobian=reuse)
+    d = solid.boundary_points - 0.5
+    shape = np.column_stack([d[:, 0] * d[:, 1], 0.5 * d[:, 0] ** 2 - d[:, 1] ** 2])  # smooth, nonaffine
+
+    def u_b(s):
+        return s * shape + 0.1 * s**2 * d[:, ::-1] + 0.3 * s**3 * shape[:, ::-1]
+
+    steps, extrapolated, tangent = [0.08, 0.04, 0.02], [], []
+    for ds in steps:
+        solid.set_state(np.zeros_like(solid.u.x.array))
+        for k in range(1, 5):
+            solid.solve(u_b(1 + ds * k))
+        u = solid.u.x.array.copy()
+        R3 = solid.solve(u_b(1 + 5 * ds))
+        extrapolated.append(solid.residual_norms[0])
+        solid.set_state(u)  # the displacement alone: the memory of past solves dropped
+        R0 = solid.solve(u_b(1 + 5 * ds))
+        tangent.append(solid.residual_norms[0])
+        assert np.abs(R3 - R0).max() <= 1e-8 * np.abs(R0).max()
+    rate = lambda r: np.polyfit(np.log(steps), np.log(r), 1)[0]  # noqa: E731
+    assert rate(extrapolated) >= 3.5 and rate(tangent) <= 2.6, (extrapolated, tangent)
+    assert extrapolated[-1] <= 0.01 * tangent[-1], (extrapolated, tangent)
+
+
 # -- parallel ---------------------------------------------------------------------------------
 @pytest.mark.mpi
 def test_parallel_matches_serial():
