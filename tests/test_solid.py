@@ -17,6 +17,7 @@ from fsi.solid import (HolzapfelGasserOgden, Material, MooneyRivlin, NeoHookean,
                        SaintVenantKirchhoff, ball_mesh, cylinder_mesh, disk_mesh, load_mesh,
                        make_material, polygon_mesh)
 from fsi.solid import compat
+from fsi.solid.solver import embed_plane_strain
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -224,6 +225,31 @@ def test_predictor_extrapolates_smooth_paths(reuse):
     rate = lambda r: np.polyfit(np.log(steps), np.log(r), 1)[0]  # noqa: E731
     assert rate(extrapolated) >= 3.5 and rate(tangent) <= 2.6, (extrapolated, tangent)
     assert extrapolated[-1] <= 0.01 * tangent[-1], (extrapolated, tangent)
+
+
+@pytest.mark.parametrize("name", ["neo-hookean", "hgo", "user-gent"])
+def test_kernel_flags_change_nothing(name):
+    """The solver's kernels are compiled with compat.JIT_FLAGS (-fno-math-errno, for speed):
+    their residual and tangent are bitwise those of dolfinx's default flags."""
+    from dolfinx.fem import petsc as fem_petsc
+
+    mesh = create_unit_square(MPI.COMM_WORLD, 6, 6)
+    V = compat.function_space(mesh, "Lagrange", 1, (2,))
+    u, v, du = fem.Function(V), ufl.TestFunction(V), ufl.TrialFunction(V)
+    u.interpolate(lambda x: _smooth(x, 2, 3, 0.1))
+    F3 = embed_plane_strain(ufl.Identity(2) + ufl.grad(u))
+    residual = ufl.derivative(MATERIALS[name]().psi(F3) * ufl.dx, u, v)
+    for a in (residual, ufl.derivative(residual, u, du)):
+        ours, default = compat.form(a), fem.form(a)
+        if a is residual:
+            x, y = (fem_petsc.assemble_vector(f).getArray() for f in (ours, default))
+        else:
+            x, y = (fem_petsc.assemble_matrix(f) for f in (ours, default))
+            for m in (x, y):
+                m.assemble()
+            x, y = x.getValuesCSR()[2], y.getValuesCSR()[2]
+        assert np.abs(y).max() > 0
+        np.testing.assert_array_equal(x, y)
 
 
 # -- parallel ---------------------------------------------------------------------------------

@@ -4,7 +4,7 @@ One module, few branches: each helper tests for the newer API by feature (not by
 version number) and falls back to the older one. Written against dolfinx's own
 sources at both tags. The rest of ``fsi.solid`` calls only these helpers for the
 APIs listed here; everything else it uses is the same at both tags
-(``fem.form``, ``fem.petsc.assemble_*``/``create_*``, ``fem.dirichletbc``,
+(``fem.petsc.assemble_*``/``create_*``, ``fem.dirichletbc``,
 ``fem.locate_dofs_topological``, ``mesh.exterior_facet_indices``, ``io.XDMFFile``).
 """
 
@@ -44,8 +44,28 @@ def interpolation_points(V):
     return ip() if callable(ip) else ip
 
 
+# The C compiler's flags for the generated kernels: dolfinx's own (-O2 -g0) and
+# -fno-math-errno, which lets sqrt and pow be inlined and vectorised (errno is the only thing
+# it drops; results are bitwise the same). Measured at n = 128 (19 488 dofs): a residual
+# assembly 2.26 -> 1.52 ms. -ffast-math would change results and NaN semantics: not used.
+JIT_FLAGS = ["-O2", "-g0", "-fno-math-errno"]
+
+
+def _jit(callable_):
+    """The keyword of ``callable_`` that takes jit options (0.5: jit_params, 0.9: jit_options)."""
+    names = inspect.signature(callable_).parameters
+    key = "jit_options" if "jit_options" in names else "jit_params"
+    return {key: {"cffi_extra_compile_args": list(JIT_FLAGS)}}
+
+
+def form(ufl_form):
+    """fem.form with :data:`JIT_FLAGS`."""
+    return fem.form(ufl_form, **_jit(fem.form))
+
+
 def expression(expr, points):
-    return fem.Expression(expr, points)
+    """fem.Expression with :data:`JIT_FLAGS`."""
+    return fem.Expression(expr, points, **_jit(fem.Expression.__init__))
 
 
 def eval_expression(expr, mesh, cells):

@@ -123,9 +123,9 @@ class QuasiStaticSolid:
         self._traction = self._set_up_loads(traction_tags, body_force, v, dx, q)
         for form_load in self._load_forms:
             residual = residual - form_load
-        self._energy_form = fem.form(energy)
-        self._residual_form = fem.form(residual)
-        self._jacobian_form = fem.form(ufl.derivative(residual, u, du))
+        self._energy_form = compat.form(energy)
+        self._residual_form = compat.form(residual)
+        self._jacobian_form = compat.form(ufl.derivative(residual, u, du))
         # det F at the quadrature points: the inversion check.
         cell = getattr(basix.CellType, msh.topology.cell_type.name)
         qpts, _ = basix.make_quadrature(cell, q)
@@ -143,7 +143,7 @@ class QuasiStaticSolid:
         self._set_up_snes(petsc_prefix)
 
         # Boundary rows weigh k (x - g): k ~ the stiffness diagonal, modulus h^(d-2).
-        vol = self.comm.allreduce(fem.assemble_scalar(fem.form(1.0 * dx)), op=MPI.SUM)
+        vol = self.comm.allreduce(fem.assemble_scalar(compat.form(1.0 * dx)), op=MPI.SUM)
         ncell = msh.topology.index_map(tdim).size_global
         self._k = material.modulus * (vol / ncell) ** ((dim - 2) / dim)
         self._g = np.zeros(len(self._own_rows))  # target values of the owned boundary rows
