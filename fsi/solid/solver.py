@@ -35,7 +35,7 @@ from fsi.solid import compat
 from fsi.solid.materials import Material
 from fsi.solid.meshes import as_solid_mesh
 
-REFRESH_ITERATIONS = 6  # see _newton: when a reused tangent is refreshed
+REFRESH_ITERATIONS = 3  # see _newton: when a reused tangent is refreshed
 REFRESH_BUDGET = 96
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items()
@@ -135,7 +135,10 @@ class QuasiStaticSolid:
 
         self._set_up_boundary(dirichlet_tags)
         self._b = fem_petsc.create_vector(self._residual_form)
-        self._A = fem_petsc.create_matrix(self._jacobian_form)
+        # Serial: block (node) storage, for _NestedDissectionCholesky's blocked factorisation;
+        # it also assembles faster (measured: 4.9 against 8.3 ms at 19 488 dofs). SuperLU_DIST,
+        # for the parallel solves, takes AIJ only.
+        self._A = fem_petsc.create_matrix(self._jacobian_form, "baij" if self.comm.size == 1 else None)
         # The tangent without the boundary rows and columns eliminated: its mat-vec lifts a
         # boundary increment into the interior's right-hand side (see _predict).
         self._A_full = None  # made at the first tangent assembly
@@ -276,19 +279,21 @@ class QuasiStaticSolid:
         ksp.setType("preonly")
         pc = ksp.getPC()
         # The boundary rows and columns are eliminated, so the tangent is symmetric. Serial:
-        # PETSc's own Cholesky with nested dissection (measured at n = 128, 19 488 dofs: factor
-        # 157 ms, back-solve 1.45 ms, against LU's 114 / 4.95 ms and MUMPS's, CHOLMOD's and
-        # UMFPACK's 118-151 / 2.0-3.2 ms); parallel: SuperLU_DIST's LU, else MUMPS's.
-        # MUMPS schedules its parallel factorisation dynamically: measured, one 2-rank run in
-        # three of the same case differed from the others by round-off from some step on, so
-        # a resumed run could not be bitwise the uninterrupted one; SuperLU_DIST never did.
-        pc.setType("cholesky" if self.comm.size == 1 else "lu")
+        # PETSc's own Cholesky in nested-dissection order (_NestedDissectionCholesky); measured
+        # at n = 128, 19 488 dofs (refactorisation / back-solve, ms): 29 / 1.8, against 52 / 1.45
+        # for PCCHOLESKY's own nd ordering, LU 114 / 4.95, MUMPS, CHOLMOD, UMFPACK 84-151 /
+        # 2.0-3.7. Parallel: SuperLU_DIST's LU, else MUMPS's. MUMPS schedules its parallel
+        # factorisation dynamically: measured, one 2-rank run in three of the same case differed
+        # from the others by round-off from some step on, so a resumed run could not be bitwise
+        # the uninterrupted one; SuperLU_DIST never did.
         if self.comm.size == 1:
-            pc.setFactorSolverType("petsc")
-            pc.setFactorOrdering("nd")
+            pc.setType("python")
+            pc.setPythonContext(_NestedDissectionCholesky())
         elif PETSc.Sys.hasExternalPackage("superlu_dist"):
+            pc.setType("lu")
             pc.setFactorSolverType("superlu_dist")
         elif PETSc.Sys.hasExternalPackage("mumps"):
+            pc.setType("lu")
             pc.setFactorSolverType("mumps")
         else:
             raise ConfigError("a parallel solid needs PETSc with SuperLU_DIST or MUMPS for its LU solves")
@@ -509,11 +514,10 @@ class QuasiStaticSolid:
         self._history = (self._history + [(u_b, arr.copy())])[-len(self._EXTRAPOLATE):]
         # A reused tangent is refreshed at the next solve (at the converged state) when
         # it left SNES more than REFRESH_ITERATIONS iterations, or when the iterations since
-        # the last refresh add up to REFRESH_BUDGET. A refresh (assembly + factorisation) costs
-        # 20-30 LU back-solves or ~100 Cholesky ones here: in the collagen study (n = 128, steps
-        # moving the boundary by ~h/4) keeping the tangent for up to 6 iterations a solve halves
-        # the solid's cost against refreshing after 1, with E/E0 equal to 1e-8 (measured over 300
-        # steps, LU); with Cholesky 6/96 is still the best of 4/48, 6/96, 10/200 (case II, 1 ms).
+        # the last refresh add up to REFRESH_BUDGET. A refresh (assembly + blocked Cholesky,
+        # 35 ms at n = 128) costs ~15 back-solves or ~10 Newton iterations: in the collagen study
+        # (case II, steps 0-130) a solid step took 34.7 / 32.3 / 32.7 / 34.0 / 35.2 ms with
+        # REFRESH_ITERATIONS = 2 / 3 / 4 / 5 / 6, and the budget (48-200) changed nothing.
         its = self.snes.getIterationNumber()
         self._extra_its += its
         self._stale = self.reuse_jacobian and (its > REFRESH_ITERATIONS or self._extra_its >= REFRESH_BUDGET)
@@ -658,6 +662,48 @@ class QuasiStaticSolid:
         for out in self._outputs.values():
             out.close()
         self._outputs = {}
+
+
+class _NestedDissectionCholesky:
+    """A PETSc Python PC: Cholesky of the tangent (BAIJ, a block a node), factored as a copy
+    permuted into a nested-dissection order of its nodes. PCCHOLESKY cannot reorder a blocked
+    matrix, and on AIJ with the same ordering (the same fill) it factors in scalar code; here
+    PETSc's blocked kernels run: the factorisation 2x faster (24 against 52 ms at 19 488 dofs),
+    the back-solve ~25% slower."""
+
+    def __init__(self):
+        self._order = None
+        self._ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+        self._ksp.setType("preonly")
+        pc = self._ksp.getPC()
+        pc.setType("cholesky")
+        pc.setFactorSolverType("petsc")
+        pc.setFactorOrdering("natural")
+
+    def setUp(self, pc):
+        A, _ = pc.getOperators()
+        if self._order is None or self._order.getSize() != A.getSize()[0]:
+            # The order of the nodes (for BAIJ one index a node), each node's dofs together.
+            bs, nodes = A.getBlockSize(), A.getOrdering("nd")[0].getIndices()
+            if bs > 1 and len(nodes) * bs == A.getSize()[0]:
+                nodes = (bs * nodes[:, None] + np.arange(bs)).ravel()
+            self._index = nodes.astype(PETSc.IntType)
+            self._order = PETSc.IS().createGeneral(self._index, comm=PETSc.COMM_SELF)
+            self._b, self._x = A.createVecs()
+        P = A.permute(self._order, self._order)  # P[i, j] = A[index[i], index[j]]
+        self._ksp.setOperators(P)
+        self._ksp.setUp()
+
+    def apply(self, pc, b, x):
+        self._b.getArray()[:] = b.getArray(readonly=True)[self._index]
+        self._b.stateIncrease()
+        self._ksp.solve(self._b, self._x)
+        out = x.getArray()
+        if self._ksp.getConvergedReason() < 0:  # e.g. a zero pivot: Newton sees the failure
+            out[:] = np.nan
+        else:
+            out[self._index] = self._x.getArray(readonly=True)
+        x.stateIncrease()
 
 
 def _insert_command_line_options(prefix):
