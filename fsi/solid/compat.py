@@ -46,8 +46,9 @@ def interpolation_points(V):
 
 # The C compiler's flags for the generated kernels: dolfinx's own (-O2 -g0) and
 # -fno-math-errno, which lets sqrt and pow be inlined and vectorised (errno is the only thing
-# it drops; results are bitwise the same). Measured at n = 128 (19 488 dofs): a residual
-# assembly 2.26 -> 1.52 ms. -ffast-math would change results and NaN semantics: not used.
+# it drops; results are bitwise the same). Measured at n = 128 (19 488 dofs), dolfinx 0.5:
+# a residual assembly 2.26 -> 1.52 ms; on 0.9 no change either way (its kernels were already
+# as fast). -ffast-math would change results and NaN semantics: not used.
 JIT_FLAGS = ["-O2", "-g0", "-fno-math-errno"]
 
 
