@@ -160,7 +160,7 @@ class QuasiStaticSolid:
         self._reaction = np.zeros((self.num_boundary_dofs, dim))
         self._reaction_rows = np.zeros(len(self._own_rows))
         self._cached_b = None  # unconstrained residual at the current state, when known
-        self._history = []  # [(boundary values, dof array)] of the last solves, oldest first
+        self._history = []  # [(boundary values, dof array, residual)] of the last solves, oldest first
         self._dx = self._x.duplicate()
         self._f0 = self._b.duplicate()
         self._lift = self._b.duplicate()
@@ -450,22 +450,30 @@ class QuasiStaticSolid:
         """x <- the predictor (module docstring) for boundary values u_b."""
         x, arr = self._x, self.u.x.array
         past = self._history[::-1]
-        # The order whose extrapolated boundary misses u_b least: the same on every rank
-        # (boundary values are replicated), so every rank takes the same predictor.
+        # The order whose extrapolated boundary misses u_b least, the highest of those that
+        # tie to round-off (a path straight in the boundary values need not be straight in the
+        # interior). The same on every rank (boundary values are replicated), so every rank
+        # takes the same predictor. miss[0] is the boundary increment itself.
         miss = [np.linalg.norm(u_b - sum(c * p[0] for c, p in zip(coef, past)))
                 for coef in self._EXTRAPOLATE[:len(past)]]
-        order = int(np.argmin(miss)) if miss else 0
+        order = max(p for p, m in enumerate(miss) if m <= min(miss) + 1e-10 * miss[0]) if miss else 0
         if order > 0:
-            arr[:] = sum(c * p[1] for c, p in zip(self._EXTRAPOLATE[order], past))
+            coef = self._EXTRAPOLATE[order]
+            arr[:] = sum(c * p[1] for c, p in zip(coef, past))
             x.stateIncrease()
-        elif self._cached_b is None:
-            self._assemble(x, self._b)
-            self._cached_b = self._b.getArray().copy()
+            # The residual there, to first order: the same combination of the residuals the
+            # solves converged to (which the combination amplifies, up to 8x at order 3).
+            residual = sum(c * p[2] for c, p in zip(coef, past))
+        else:
+            if self._cached_b is None:
+                self._assemble(x, self._b)
+                self._cached_b = self._b.getArray().copy()
+            residual = self._cached_b
         self._fnorms = []
         self._jacobian_callback(None, x, self._A, self._A)
-        # F0: boundary rows k (x_b - g); the interior rows the residual at x (kept at order 0,
-        # else taken as zero: the extrapolation's own error is Newton's to remove) less
-        # K_ib (x_b - g), the coupling the eliminated columns no longer carry.
+        # F0: boundary rows k (x_b - g); the interior rows the residual at x (the kept one, or
+        # its extrapolation) less K_ib (x_b - g), the coupling the eliminated columns no longer
+        # carry.
         gap = x.getArray(readonly=True)[self._own_rows] - self._g
         lift = self._dx.getArray()
         lift[:] = 0.0
@@ -473,9 +481,7 @@ class QuasiStaticSolid:
         self._dx.stateIncrease()
         self._A_full.mult(self._dx, self._lift)
         f0 = self._f0.getArray()
-        f0[:] = -self._lift.getArray(readonly=True)
-        if order == 0:
-            f0 += self._cached_b
+        f0[:] = residual - self._lift.getArray(readonly=True)
         f0[self._own_rows] = self._k * gap
         self._f0.stateIncrease()
         ksp = self.snes.getKSP()
@@ -511,7 +517,7 @@ class QuasiStaticSolid:
         b = self._b.getArray()
         b[self._own_rows] = self._reaction_rows  # the unconstrained residual, for next time
         self._cached_b = b.copy()
-        self._history = (self._history + [(u_b, arr.copy())])[-len(self._EXTRAPOLATE):]
+        self._history = (self._history + [(u_b, arr.copy(), self._cached_b)])[-len(self._EXTRAPOLATE):]
         # A reused tangent is refreshed at the next solve (at the converged state) when
         # it left SNES more than REFRESH_ITERATIONS iterations, or when the iterations since
         # the last refresh add up to REFRESH_BUDGET. A refresh (assembly + blocked Cholesky,
@@ -552,8 +558,9 @@ class QuasiStaticSolid:
 
     # The state is everything the next solve's result depends on, as one flat array of this
     # rank's share: the displacement, the kept residual, the boundary values, the last
-    # solutions (the predictor's), and with reuse_jacobian the state the lagged tangent was assembled at (set_state
-    # assembles it there again: the same matrix, so the same factors). After a header:
+    # solutions and their residuals (the predictor's), and with reuse_jacobian the state the
+    # lagged tangent was assembled at (set_state assembles it there again: the same matrix, so
+    # the same factors). After a header:
     _HEADER = 9  # n_u, n_b, n_g, n_history, has_b, has_jac, jac_ready, stale, extra_its
 
     def state(self):
@@ -565,15 +572,15 @@ class QuasiStaticSolid:
         head = [n_u, b.size, g.size, len(self._history), self._cached_b is not None, jac.size > 0,
                 self._jac_ready, self._stale, self._extra_its]
         parts = [np.array(head, dtype=float), self.u.x.array, b, g, jac]
-        for g_past, u_past in self._history:
-            parts += [np.ravel(g_past), u_past]
+        for g_past, u_past, b_past in self._history:
+            parts += [np.ravel(g_past), u_past, b_past]
         return np.concatenate([np.asarray(p, dtype=float).ravel() for p in parts])
 
     def set_state(self, arr):
         """Restore a :meth:`state` (or a bare displacement dof array: then the memory of past
         solves is dropped)."""
         a = np.asarray(arr, dtype=float).ravel()
-        n_u, M = self.u.x.array.size, self.num_boundary_dofs * self.dim
+        n_u, M, n_res = self.u.x.array.size, self.num_boundary_dofs * self.dim, self._b.getLocalSize()
         if a.size == n_u:
             self._restore(a.copy())
             self._g_full = self.boundary_displacement()
@@ -581,8 +588,8 @@ class QuasiStaticSolid:
             return
         head = a[: self._HEADER].astype(np.int64) if a.size >= self._HEADER else np.zeros(self._HEADER, int)
         n_b, n_hist, has_b, has_jac = int(head[1]), int(head[3]), bool(head[4]), bool(head[5])
-        size = self._HEADER + n_u * (1 + has_jac) + n_b + M + n_hist * (M + n_u)
-        if head[0] != n_u or n_b not in (0, self._b.getLocalSize()) or head[2] != M or not (
+        size = self._HEADER + n_u * (1 + has_jac) + n_b + M + n_hist * (M + n_u + n_res)
+        if head[0] != n_u or n_b not in (0, n_res) or head[2] != M or not (
                 0 <= n_hist <= len(self._EXTRAPOLATE)) or a.size != size:
             raise ConfigError(f"a solid state of size {a.size} does not fit this solid ({n_u} dofs on this "
                               f"rank, {self.num_boundary_dofs} boundary points): another mesh or rank count?")
@@ -595,7 +602,7 @@ class QuasiStaticSolid:
 
         u, b, g = take(n_u), take(n_b), take(M).reshape(-1, self.dim)
         jac = take(n_u) if has_jac else None
-        history = [(take(M).reshape(-1, self.dim), take(n_u)) for _ in range(n_hist)]
+        history = [(take(M).reshape(-1, self.dim), take(n_u), take(n_res)) for _ in range(n_hist)]
         if has_jac:  # the lagged tangent, assembled where it was
             self.u.x.array[:] = jac
             self._x.stateIncrease()
