@@ -227,6 +227,24 @@ def test_predictor_extrapolates_smooth_paths(reuse):
     assert extrapolated[-1] <= 0.01 * tangent[-1], (extrapolated, tangent)
 
 
+def test_predictor_on_a_straight_path():
+    """Boundary values moving along a straight line: every extrapolation order of at least 1
+    hits them to round-off, and the predictor takes the highest (the interior's path is not
+    straight): from the fourth step on each solve converges at its first residual."""
+    m = disk_mesh(spacing=0.025, comm=MPI.COMM_WORLD)
+    solid = QuasiStaticSolid(m, NeoHookean(E=2e7, nu=0.27), reuse_jacobian=True)
+    X = solid.boundary_points - 0.5
+    u_b = np.column_stack([np.zeros(len(X)), -0.5 * X[:, 1] * np.abs(X[:, 1])])  # a squeeze
+    solid.solve(u_b)
+    theta = np.arctan2(X[:, 1], X[:, 0])
+    d = 2e-5 * np.cos(2 * theta)[:, None] * np.column_stack([np.cos(theta), np.sin(theta)])
+    its = []
+    for k in range(1, 9):
+        solid.solve(u_b + k * d)
+        its.append(solid.newton_iterations)
+    assert its[3:] == [1] * 5, its
+
+
 @pytest.mark.parametrize("name", ["neo-hookean", "hgo", "user-gent"])
 def test_kernel_flags_change_nothing(name):
     """The solver's kernels are compiled with compat.JIT_FLAGS (-fno-math-errno, for speed):
