@@ -6,14 +6,14 @@ from the material's energy). The boundary reaction, the nodal forces the
 surroundings exert on the solid to hold it there, is the residual rows of the
 boundary dofs at the solution: F_a = int P : grad N_a dX (minus any applied load).
 
-A solve starts with a predictor, at no assembly's cost: the last few solutions
-extrapolated (polynomially, in the solve index) to the new boundary values, of the
-order whose extrapolated boundary lands nearest the prescribed one (order 0, the last
-solution itself, when the boundary moves unevenly); then one tangent step carries what
-is left of the boundary increment into the interior (the lifting; at order 0 with the
-last solve's residual, kept, so not assembled again). In a time loop the boundary moves
-smoothly and order 3 wins: its predictor leaves Newton ~30x less residual than the
-tangent step alone. SNES then iterates from there.
+A solve starts with a predictor, at no assembly's cost: the last few solutions (and the
+residuals they converged to) extrapolated, polynomially in the solve index, to the new
+boundary values, at the order whose extrapolated boundary lands nearest the prescribed
+one (order 0, the last solution itself, when the boundary moves unevenly); then one
+tangent step carries what is left of the boundary increment and of the residual into
+the interior (the lifting). In a time loop the boundary moves smoothly and order 3 wins:
+its predictor leaves Newton ~30x less residual than the tangent step alone. SNES then
+iterates from there.
 In SNES the boundary rows are k (x - g) with k I in the Jacobian (k a stiffness
 scale, so they weigh like forces in the line search). The reaction is read off
 the residual evaluation that tests convergence: no extra assembly.
