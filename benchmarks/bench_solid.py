@@ -32,7 +32,7 @@ def best(f, repeat):
 
 
 def newton_iteration(solid):
-    """One full Newton iteration: tangent assembly, LU factorisation + solve, residual."""
+    """One full Newton iteration: tangent assembly, factorisation + solve, residual."""
     solid._jac_ready = False
     solid._jacobian_callback(None, solid._x, solid._A, solid._A)
     ksp = solid.snes.getKSP()
@@ -60,8 +60,8 @@ def run(n, degree):
             row["newton"] = best(lambda: newton_iteration(solid), 2)
             solid.solve(u_b)  # back to a consistent state and factorisation
         # The steady loop: two steps to settle (the first refreshes the tangent the big
-        # initial solve left behind, the second primes the secant term), then time
-        # enough steps to include the occasional tangent refresh.
+        # initial solve left behind, the second gives the predictor a history to
+        # extrapolate), then time enough steps to include the occasional tangent refresh.
         solid.solve(u_b + d)
         solid.solve(u_b + 2 * d)
         steps, its = 40 if reuse else 3, []

@@ -160,7 +160,7 @@ class QuasiStaticSolid:
         self._reaction = np.zeros((self.num_boundary_dofs, dim))
         self._reaction_rows = np.zeros(len(self._own_rows))
         self._cached_b = None  # unconstrained residual at the current state, when known
-        self._history = []  # [(boundary values, dof array, residual)] of the last solves, oldest first
+        self._history = []  # [(boundary values, dofs, residual)] of the last solves, oldest first
         self._dx = self._x.duplicate()
         self._f0 = self._b.duplicate()
         self._lift = self._b.duplicate()
@@ -280,10 +280,11 @@ class QuasiStaticSolid:
         pc = ksp.getPC()
         # The boundary rows and columns are eliminated, so the tangent is symmetric. Serial:
         # PETSc's own Cholesky in nested-dissection order (_NestedDissectionCholesky); measured
-        # at n = 128, 19 488 dofs (refactorisation / back-solve, ms): 29 / 1.8, against 52 / 1.45
+        # at n = 128, 19 488 dofs (refactorisation / back-solve, ms): 27 / 2.6, against 52 / 1.4
         # for PCCHOLESKY's own nd ordering, LU 114 / 4.95, MUMPS, CHOLMOD, UMFPACK 84-151 /
-        # 2.0-3.7. Parallel: SuperLU_DIST's LU, else MUMPS's. MUMPS schedules its parallel
-        # factorisation dynamically: measured, one 2-rank run in three of the same case differed
+        # 2.0-3.7; per step of the collagen study ~10% cheaper than PCCHOLESKY's. Parallel:
+        # SuperLU_DIST's LU, else MUMPS's. MUMPS schedules its parallel factorisation
+        # dynamically: measured, one 2-rank run in three of the same case differed
         # from the others by round-off from some step on, so a resumed run could not be bitwise
         # the uninterrupted one; SuperLU_DIST never did.
         if self.comm.size == 1:
@@ -676,7 +677,7 @@ class _NestedDissectionCholesky:
     permuted into a nested-dissection order of its nodes. PCCHOLESKY cannot reorder a blocked
     matrix, and on AIJ with the same ordering (the same fill) it factors in scalar code; here
     PETSc's blocked kernels run: the factorisation 2x faster (24 against 52 ms at 19 488 dofs),
-    the back-solve ~25% slower."""
+    though the back-solve is 1.8x slower (2.6 against 1.4 ms)."""
 
     def __init__(self):
         self._order = None
