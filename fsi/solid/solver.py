@@ -136,9 +136,12 @@ class QuasiStaticSolid:
         self._set_up_boundary(dirichlet_tags)
         self._b = fem_petsc.create_vector(self._residual_form)
         # Serial: block (node) storage, for _NestedDissectionCholesky's blocked factorisation;
-        # it also assembles faster (measured: 4.9 against 8.3 ms at 19 488 dofs). SuperLU_DIST,
-        # for the parallel solves, takes AIJ only.
-        self._A = fem_petsc.create_matrix(self._jacobian_form, "baij" if self.comm.size == 1 else None)
+        # it also assembles faster (measured: 4.9 against 8.3 ms at 19 488 dofs). AIJ when the
+        # solves are parallel (SuperLU_DIST takes AIJ only) or the user names a PC of their own
+        # (-<prefix>pc_type: PETSc's reordering Cholesky, say, factors AIJ only).
+        _insert_command_line_options(petsc_prefix)
+        blocked = self.comm.size == 1 and not PETSc.Options().hasName(petsc_prefix + "pc_type")
+        self._A = fem_petsc.create_matrix(self._jacobian_form, "baij" if blocked else None)
         # The tangent without the boundary rows and columns eliminated: its mat-vec lifts a
         # boundary increment into the interior's right-hand side (see _predict).
         self._A_full = None  # made at the first tangent assembly
