@@ -246,25 +246,28 @@ def test_predictor_on_a_straight_path():
 
 
 def test_user_pc_from_options():
-    """PETSc options name a solver of the user's own (here PCCHOLESKY reordering by nested
-    dissection, which factors AIJ only): it replaces the blocked default, and the answer is
-    the same to the tolerance."""
+    """PETSc options name a factorisation of the user's own (PCCHOLESKY reordering by nested
+    dissection, which factors AIJ only; or LU): it replaces the blocked default, and the
+    answer is the same to the tolerance."""
     from petsc4py import PETSc
 
     m = disk_mesh(spacing=0.05, comm=MPI.COMM_WORLD)
     ours = QuasiStaticSolid(m, NeoHookean(E=1.0, nu=0.3), rtol=1e-12)
     opts = PETSc.Options()
-    opts["mine_pc_type"], opts["mine_pc_factor_mat_ordering_type"] = "cholesky", "nd"
-    try:
-        theirs = QuasiStaticSolid(m, NeoHookean(E=1.0, nu=0.3), rtol=1e-12, petsc_prefix="mine_")
-    finally:
-        for key in ("mine_pc_type", "mine_pc_factor_mat_ordering_type"):
-            opts.delValue(key)
-    assert theirs.snes.getKSP().getPC().getType() == "cholesky"
     assert ours.snes.getKSP().getPC().getType() == "python"
     u_b = 0.05 * (ours.boundary_points - 0.5) ** 2
-    R0, R1 = ours.solve(u_b), theirs.solve(u_b)
-    assert np.abs(R0 - R1).max() <= 1e-9 * np.abs(R0).max()
+    R0 = ours.solve(u_b)
+    for given, pc_type in (({"pc_factor_mat_ordering_type": "rcm"}, "cholesky"), ({"pc_type": "lu"}, "lu")):
+        for key, value in given.items():
+            opts["mine_" + key] = value
+        try:
+            theirs = QuasiStaticSolid(m, NeoHookean(E=1.0, nu=0.3), rtol=1e-12, petsc_prefix="mine_")
+        finally:
+            for key in given:
+                opts.delValue("mine_" + key)
+        pc = theirs.snes.getKSP().getPC()
+        assert pc.getType() == pc_type and theirs._A.getType() == "seqaij"
+        assert np.abs(theirs.solve(u_b) - R0).max() <= 1e-9 * np.abs(R0).max()
 
 
 @pytest.mark.parametrize("name", ["neo-hookean", "hgo", "user-gent"])

@@ -137,11 +137,15 @@ class QuasiStaticSolid:
         self._b = fem_petsc.create_vector(self._residual_form)
         # Serial: block (node) storage, for _NestedDissectionCholesky's blocked factorisation;
         # it also assembles faster (measured: 4.9 against 8.3 ms at 19 488 dofs). AIJ when the
-        # solves are parallel (SuperLU_DIST takes AIJ only) or the user names a PC of their own
-        # (-<prefix>pc_type: PETSc's reordering Cholesky, say, factors AIJ only).
+        # solves are parallel (SuperLU_DIST takes AIJ only) or the options name a factorisation
+        # of the user's own (-<prefix>pc_type, ..._factor_mat_solver_type or _ordering_type:
+        # PETSc's reordering Cholesky, say, factors AIJ only).
         _insert_command_line_options(petsc_prefix)
-        blocked = self.comm.size == 1 and not PETSc.Options().hasName(petsc_prefix + "pc_type")
-        self._A = fem_petsc.create_matrix(self._jacobian_form, "baij" if blocked else None)
+        opts = PETSc.Options()
+        self._blocked = self.comm.size == 1 and not any(
+            opts.hasName(petsc_prefix + k) for k in ("pc_type", "pc_factor_mat_solver_type",
+                                                     "pc_factor_mat_ordering_type"))
+        self._A = fem_petsc.create_matrix(self._jacobian_form, "baij" if self._blocked else None)
         # The tangent without the boundary rows and columns eliminated: its mat-vec lifts a
         # boundary increment into the interior's right-hand side (see _predict).
         self._A_full = None  # made at the first tangent assembly
@@ -290,9 +294,13 @@ class QuasiStaticSolid:
         # dynamically: measured, one 2-rank run in three of the same case differed
         # from the others by round-off from some step on, so a resumed run could not be bitwise
         # the uninterrupted one; SuperLU_DIST never did.
-        if self.comm.size == 1:
+        if self._blocked:
             pc.setType("python")
             pc.setPythonContext(_NestedDissectionCholesky())
+        elif self.comm.size == 1:  # the options change it (see self._blocked)
+            pc.setType("cholesky")
+            pc.setFactorSolverType("petsc")
+            pc.setFactorOrdering("nd")
         elif PETSc.Sys.hasExternalPackage("superlu_dist"):
             pc.setType("lu")
             pc.setFactorSolverType("superlu_dist")
