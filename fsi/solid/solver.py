@@ -287,7 +287,7 @@ class QuasiStaticSolid:
         pc = ksp.getPC()
         # The boundary rows and columns are eliminated, so the tangent is symmetric. Serial:
         # PETSc's own Cholesky in nested-dissection order (_NestedDissectionCholesky); measured
-        # at n = 128, 19 488 dofs (refactorisation / back-solve, ms): 27 / 2.6, against 52 / 1.4
+        # at n = 128, 19 488 dofs (refactorisation / back-solve, ms): 26 / 2.6, against 52 / 1.4
         # for PCCHOLESKY's own nd ordering, LU 114 / 4.95, MUMPS, CHOLMOD, UMFPACK 84-151 /
         # 2.0-3.7; per step of the collagen study ~10% cheaper than PCCHOLESKY's. Parallel:
         # SuperLU_DIST's LU, else MUMPS's. MUMPS schedules its parallel factorisation
@@ -709,8 +709,11 @@ class _NestedDissectionCholesky:
             self._index = nodes.astype(PETSc.IntType)
             self._order = PETSc.IS().createGeneral(self._index, comm=PETSc.COMM_SELF)
             self._b, self._x = A.createVecs()
-        P = A.permute(self._order, self._order)  # P[i, j] = A[index[i], index[j]]
-        self._ksp.setOperators(P)
+            self._P = None
+        # P[i, j] = A[index[i], index[j]], into the same matrix each time: the factorisation's
+        # symbolic phase is then done once (measured: 24 against 28 ms a refresh).
+        self._P = A.createSubMatrix(self._order, self._order, submat=self._P)
+        self._ksp.setOperators(self._P)
         self._ksp.setUp()
 
     def apply(self, pc, b, x):
