@@ -5,7 +5,7 @@ Both schemes: the seed's collocated one with Peskin's 4-point kernel, and the st
 one with the composite B-spline kernels (issue 6: a staggered step should cost no more than
 1.5x a collocated one).
 
-Run: python benchmarks/bench_coupled.py [--steps K] [--graded] [--schemes collocated:peskin4,staggered:cbs54]
+Run: python benchmarks/bench_coupled.py [--steps K] [--warmup W] [--graded] [--schemes collocated:peskin4,staggered:cbs54]
 (the whole study's wall time is `fsi study collagen`'s summary: see the README).
 """
 
@@ -41,10 +41,10 @@ class _Timed:
         return call
 
 
-def timed_steps(case, steps):
-    """Run `steps` steps of the real loop (fsi.coupling.CoupledSolver), timing the fluid's step
-    and the structure's solve; the bridge is the rest of the step (markers, interpolation,
-    spreading, and the step report's power sums)."""
+def timed_steps(case, steps, warmup=0):
+    """Run `warmup` untimed steps, then `steps` steps of the real loop (fsi.coupling.CoupledSolver),
+    timing the fluid's step and the structure's solve; the bridge is the rest of the step
+    (markers, interpolation, spreading, and the step report's power sums)."""
     fl = case.fluid
     grid = PeriodicGrid(fl.n, fl.length, fl.dim)
     structure, X = build_structure(case)
@@ -53,6 +53,9 @@ def timed_steps(case, steps):
     solver = CoupledSolver(fluid, solid, case.ib.kernel, X0=X)
     dt = time_step(case)
     structure.forces(X)
+    for _ in range(warmup):
+        solver.step(dt)
+    fluid.seconds = solid.seconds = 0.0
     t0 = time.perf_counter()
     for _ in range(steps):
         solver.step(dt)
@@ -67,10 +70,10 @@ def row(n, scheme, kernel, args, reference):
     over += [f"solid.interior_spacing={args.graded}"] if args.graded else []
     case = collagen.cases(overrides=over)[0]
     try:
-        t, structure = timed_steps(case, args.steps)
+        t, structure = timed_steps(case, args.steps, args.warmup)
     except SolidSolveError:  # n = 256: the seed's initial equilibrium does not exist on the h/2 mesh
         case = collagen.cases(overrides=over + ["solid.initial=ellipse"])[0]
-        t, structure = timed_steps(case, args.steps)
+        t, structure = timed_steps(case, args.steps, args.warmup)
         kernel += "*"
     solid = structure.solid
     reps = 10
@@ -89,6 +92,8 @@ def row(n, scheme, kernel, args, reference):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--warmup", type=int, default=0,
+                    help="untimed steps first (the first ~30 are the release's transient, the solid's dearest)")
     ap.add_argument("--graded", type=float, default=0.0, help="interior spacing / h (0: uniform mesh)")
     ap.add_argument("--schemes", default="collocated:peskin4,staggered:cbs43,staggered:cbs54",
                     help="comma-separated scheme:kernel pairs")
@@ -96,7 +101,7 @@ def main():
     args = ap.parse_args()
     schemes = [tuple(x.split(":")) for x in args.schemes.split(",")]
     print(f"collagen case I (seed initial state), P1, boundary spacing h/2, interior spacing "
-          f"{args.graded or 'uniform'} h; ms per step over {args.steps} steps")
+          f"{args.graded or 'uniform'} h; ms per step over {args.steps} steps after {args.warmup}")
     print(f"{'scheme':>11}{'kernel':>9}{'n':>5}{'markers':>9}{'dofs':>9}{'fluid':>9}{'bridge':>9}{'solid':>9}"
           f"{'total':>9}{'assembly':>10}{'solid/asm':>11}{'vs coll.':>9}")
     for n in (int(x) for x in args.sizes.split(",")):
