@@ -274,7 +274,7 @@ class QuasiStaticSolid:
         return self._facets
 
     def _set_up_snes(self, prefix):
-        _insert_command_line_options(prefix)
+        # The command line's -<prefix> options are in PETSc's database already (__init__).
         snes = PETSc.SNES().create(self.comm)
         snes.setOptionsPrefix(prefix)
         snes.setType("newtonls")
