@@ -32,6 +32,7 @@ import time
 import numpy as np
 
 from fsi.fluid import NavierStokes, PeriodicGrid
+from fsi.fluid.fft import empty_block
 from fsi.fluid.operators import CollocatedOperators
 
 
@@ -129,9 +130,12 @@ def case(dim, n, threads):
     ns = NavierStokes(grid, 1.0166, 0.009309, threads=threads)  # case III of the seed, CGS
     stag = NavierStokes(grid, 1.0166, 0.009309, scheme="staggered", threads=threads)
     rng = np.random.default_rng(0)
-    v = ns.project(rng.standard_normal(grid.vector_shape))
-    v_stag = stag.project(v)
-    f = rng.standard_normal(grid.vector_shape)
+    # The inputs live where fsi's own loop keeps them (huge-page blocks: the stepper's output,
+    # the coupling's force density), so that the step is timed as a run uses it.
+    v, v_stag, f = empty_block([grid.vector_shape] * 3)
+    v[...] = ns.project(rng.standard_normal(grid.vector_shape))
+    v_stag[...] = stag.project(v)
+    f[...] = rng.standard_normal(grid.vector_shape)
     dt = 0.25 * grid.h
     ref = [r.copy() for r in ns.step(v, f, dt)]
     numpy_spec, numpy_same = NumpySpectral(grid, ns.density, ns.viscosity), NumpySame(ns)

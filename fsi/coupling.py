@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fsi.fluid.fft import empty_block
 from fsi.ib import Markers, sampling
 
 
@@ -68,7 +69,8 @@ class CoupledSolver:
             raise ValueError(f"v0 has shape {self.v.shape}, expected {shape}")
         self.X = np.array(structure.reference_positions if X0 is None else X0, dtype=float)
         self.X_half = self.X
-        self._f = np.zeros(shape)  # the force density, reused every step
+        self._f, = empty_block([shape])  # the force density, reused every step (huge pages:
+        self._f[...] = 0.0                # the fluid's stencil passes read it twice a step)
         self.t = float(t0)
         self.step_index = int(step0)
 

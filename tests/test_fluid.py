@@ -517,3 +517,33 @@ def test_taylor_green_demo_runs_quick(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "error" in out.stdout
     assert not any(tmp_path.iterdir())  # writes nothing
+
+
+@pytest.mark.parametrize("shapes", [[(2, 8, 8)], [(2, 256, 256), (2, 256, 129), (3,)], [(5,), (7, 3)]])
+def test_empty_block_arrays_are_aligned_disjoint_and_writable(shapes):
+    from fsi.fluid.fft import empty_block
+    arrays = empty_block(shapes)
+    assert [a.shape for a in arrays] == [tuple(s) for s in shapes]
+    for i, a in enumerate(arrays):
+        assert a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable
+        assert a.ctypes.data % 64 == 0
+        a[...] = i
+    for i, a in enumerate(arrays):  # no array overwrote another
+        assert (a == i).all()
+
+
+@pytest.mark.skipif(not Path("/sys/kernel/mm/transparent_hugepage/enabled").exists()
+                    or "[never]" in Path("/sys/kernel/mm/transparent_hugepage/enabled").read_text(),
+                    reason="this kernel has no transparent huge pages")
+def test_big_blocks_are_advised_as_huge_pages():
+    from fsi.fluid.fft import empty_block
+    a, = empty_block([(2, 256, 256)])
+    assert a.ctypes.data % (2 << 20) == 0
+    flags, lo = None, None
+    for line in Path("/proc/self/smaps").read_text().splitlines():  # the mapping holding a
+        head = line.split()[0]
+        if "-" in head and all(c in "0123456789abcdef-" for c in head):
+            lo, hi = (int(x, 16) for x in head.split("-"))
+        elif head == "VmFlags:" and lo <= a.ctypes.data < hi:
+            flags = line.split()[1:]
+    assert flags is not None and "hg" in flags

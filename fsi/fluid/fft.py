@@ -8,8 +8,10 @@ folds 1/N^d into its own Fourier-space multipliers, which costs nothing there.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
+import sys
 import tempfile
 from pathlib import Path
 
@@ -19,9 +21,38 @@ import pyfftw
 _PLANNER_EFFORTS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUSTIVE")
 
 
-def empty_aligned(shape) -> np.ndarray:
-    """A float64 array aligned for FFTW's SIMD code."""
-    return pyfftw.empty_aligned(shape, dtype=np.float64)
+_HUGE_PAGE = 2 << 20
+_MADV_HUGEPAGE = 14  # Linux's <sys/mman.h>
+
+
+def _advise_huge_pages(address: int, length: int) -> None:
+    # A hint: a kernel without transparent huge pages (or another OS) keeps 4 KB pages.
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None).madvise(ctypes.c_void_p(address), ctypes.c_size_t(length), _MADV_HUGEPAGE)
+        except (OSError, AttributeError):
+            pass
+
+
+def empty_block(shapes, dtype=np.float64) -> list[np.ndarray]:
+    """New arrays of ``shapes``, back to back in one block of memory, each 64-byte aligned (FFTW's
+    SIMD alignment). A block of 256 KB or more is aligned to 2 MB and advised to the kernel as
+    transparent huge pages: a step streams several MB through its buffers, and with 4 KB pages
+    the TLB misses made the FFTs of a 2D n = 256 step ~10% slower (the step ~3%; measured)."""
+    dtype = np.dtype(dtype)
+    offsets, total = [], 0
+    for shape in shapes:
+        offsets.append(total)
+        total += -(-math.prod(shape) * dtype.itemsize // 64) * 64
+    huge = total >= _HUGE_PAGE // 8
+    align = _HUGE_PAGE if huge else 64
+    length = -(-total // align) * align
+    raw = np.empty(length + align, dtype=np.uint8)
+    start = -raw.ctypes.data % align
+    if huge:
+        _advise_huge_pages(raw.ctypes.data + start, length)
+    return [raw[start + o:start + o + math.prod(shape) * dtype.itemsize].view(dtype).reshape(shape)
+            for o, shape in zip(offsets, shapes)]
 
 
 def cache_dir() -> Path:
@@ -85,7 +116,7 @@ class VectorFFT:
         self.shape = shape
         self.spectral_shape = shape[:-1] + (shape[-1] // 2 + 1,)
         self.size = math.prod(shape[1:])  # points per component: the 1/N^d of the inverse
-        self.spectral = pyfftw.empty_aligned(self.spectral_shape, dtype=np.complex128)
+        self.spectral, = empty_block([self.spectral_shape], np.complex128)
         self.physical = self.spectral.view(np.float64)[..., :shape[-1]]
         self.row = 2 * self.spectral_shape[-1]
         axes = tuple(range(1, len(shape)))
@@ -115,9 +146,12 @@ class VectorFFT:
             save_wisdom(path)
         return plan.execute
 
-    def empty_physical(self) -> np.ndarray:
-        """A new array the backward plan can write into (same shape and SIMD alignment)."""
-        return pyfftw.empty_aligned(self.shape, dtype=np.float64)
+    def empty_physical(self, count: int | None = None):
+        """A new array the backward plan can write into (same shape and SIMD alignment); with
+        ``count``, a list of that many, in one block (see :func:`empty_block`)."""
+        if count is None:
+            return pyfftw.empty_aligned(self.shape, dtype=np.float64)
+        return empty_block([self.shape] * count)
 
     def forward(self) -> np.ndarray:
         """``spectral`` <- unnormalised DFT of ``physical``; returns ``spectral``."""

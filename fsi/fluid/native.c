@@ -29,96 +29,80 @@
 #define CLONES
 #endif
 
-typedef struct {
-    const double *p; /* start of a grid line (a row along axis d-1) */
-    long s;          /* shift along the line: the element read at k is p[(k + s) mod n] */
-} ref_t;
-
-static inline double get(ref_t r, long k, long n)
-{
-    long q = k + r.s;
-    q += (q < 0) ? n : 0;
-    q -= (q >= n) ? n : 0;
-    return r.p[q];
-}
-
 #define MAXD 3
-#define NOFF 27 /* offsets o in {-1, 0, 1}^d, coded as sum_a (o_a + 1) 3^a */
 
-static inline int code(const int *o) { return (o[0] + 1) + 3 * (o[1] + 1) + 9 * (o[2] + 1); }
+/* A stencil point x - e_a + e_b (a, b axes, or -1 for no such term: (-1, -1) is x, (-1, b)
+ * is x + e_b, (a, -1) is x - e_a) lies on a grid line (a run along axis D-1) offset along the
+ * leading axes, coded ROW in {0, ..., 3^(D-1) - 1}, at a shift SHIFT in {-1, 0, 1} along it.
+ * Both are compile-time constants once the loops below are unrolled, so the compiler sees that
+ * x, x +- e_{D-1} read one line pointer at k - 1, k, k + 1. */
+#define P3(a) ((a) == 0 ? 1 : 3)
+#define LEAD(D, a) ((a) >= 0 && (a) < (D) - 1)
+#define ROW(D, a, b) (((D) == 2 ? 1 : 4) - (LEAD(D, a) ? P3(a) : 0) + (LEAD(D, b) ? P3(b) : 0))
+#define SHIFT(D, a, b) (((b) == (D) - 1) - ((a) == (D) - 1))
 
-/* Offset codes (compile-time constants once inlined): x, x + e_a, x - e_a, x - e_a + e_b. */
-#define C0 13
-#define CP(a) (13 + ((a) == 0 ? 1 : (a) == 1 ? 3 : 9))
-#define CM(a) (13 - ((a) == 0 ? 1 : (a) == 1 ? 3 : 9))
-#define CMP(a, b) (CM(a) + ((b) == 0 ? 1 : (b) == 1 ? 3 : 9))
-
-/* The references one output line needs, per component c and offset code. */
+/* The lines one output line reads: per component c and line code, of u and w; f's own line. */
 typedef struct {
-    ref_t w[MAXD][NOFF]; /* w_c(x + o) */
-    ref_t u[MAXD][NOFF]; /* u_c(x + o), o in {0, +-e_a} */
-    ref_t f[MAXD];       /* f_c(x) */
+    const double *u[MAXD][9], *w[MAXD][9], *f[MAXD];
 } line_t;
 
-#define IN(r, k) ((r).p[(k)])
-#define WR(r, k) get((r), (k), n)
+/* Index k + s along a periodic line of n (k in [0, n), s in {-1, 0, 1}). */
+static inline long wrap(long q, long n) { return q < 0 ? q + n : (q >= n ? q - n : q); }
 
-/* The fused body at point k of the line, all components at once; AT is IN or WR. With
- * s = j (collocated) or i (staggered):
+#define IN(k, s) ((k) + (s))
+#define WR(k, s) wrap((k) + (s), n)
+#define U(AT, k, c, a, b) R->u[c][ROW(D, a, b)][AT(k, SHIFT(D, a, b))]
+#define W(AT, k, c, a, b) R->w[c][ROW(D, a, b)][AT(k, SHIFT(D, a, b))]
+
+/* The fused body at point k of the line, all components at once; AT is IN (the interior) or
+ * WR (the two ends). With s = j (collocated) or i (staggered):
  *   out_i = a_v u_i + c_f f_i + c_nb sum_j (u_i(x + e_j) + u_i(x - e_j))
  *         + c_adv sum_j [(w_j(x) + w_j(x + e_s)) w_i(x + e_j)
  *                        - (w_j(x - e_j) + w_j(x - e_j + e_s)) w_i(x - e_j)]            */
 #define BODY(AT, k)                                                                              \
     {                                                                                            \
     double res[MAXD];                                                                            \
-    _Pragma("GCC unroll 3") for (int i = 0; i < D; i++) {                                                                \
-        double acc = a_v * AT(R->u[i][C0], k);                                                    \
-        if (HAS_F) acc += c_f * AT(R->f[i], k);                                                   \
+    _Pragma("GCC unroll 3") for (int i = 0; i < D; i++) {                                        \
+        double acc = a_v * U(AT, k, i, -1, -1);                                                         \
+        if (HAS_F) acc += c_f * R->f[i][(k)];                                                      \
         if (HAS_NB) {                                                                            \
             double t = 0.0;                                                                      \
-            _Pragma("GCC unroll 3") for (int j = 0; j < D; j++) t += AT(R->u[i][CP(j)], k) + AT(R->u[i][CM(j)], k);       \
+            _Pragma("GCC unroll 3") for (int j = 0; j < D; j++) t += U(AT, k, i, -1, j) + U(AT, k, i, j, -1); \
             acc += c_nb * t;                                                                     \
         }                                                                                        \
         if (HAS_ADV) {                                                                           \
             double t = 0.0;                                                                      \
             _Pragma("GCC unroll 3") for (int j = 0; j < D; j++) {                                \
                 int s = STAG ? i : j;                                                            \
-                double Fp = AT(R->w[j][C0], k) + AT(R->w[j][CP(s)], k);                            \
-                double Fm = AT(R->w[j][CM(j)], k) + AT(R->w[j][s == j ? C0 : CMP(j, s)], k);       \
-                t += Fp * AT(R->w[i][CP(j)], k) - Fm * AT(R->w[i][CM(j)], k);                      \
+                double Fp = W(AT, k, j, -1, -1) + W(AT, k, j, -1, s);                                          \
+                double Fm = W(AT, k, j, j, -1) + W(AT, k, j, j, s);                                            \
+                t += Fp * W(AT, k, i, -1, j) - Fm * W(AT, k, i, j, -1);                                        \
             }                                                                                    \
             acc += c_adv * t;                                                                    \
         }                                                                                        \
         res[i] = acc;                                                                            \
     }                                                                                            \
-    _Pragma("GCC unroll 3") for (int i = 0; i < D; i++) out[i * N + (k)] = res[i];             \
+    _Pragma("GCC unroll 3") for (int i = 0; i < D; i++) out[i * N + (k)] = res[i];              \
     }
 
 static inline __attribute__((always_inline)) void
 line(const int D, const int STAG, const int HAS_F, const int HAS_NB, const int HAS_ADV,
-     double *restrict out, long n, long N, line_t *restrict R, const int *used, int nused, double a_v,
-     double c_nb, double c_f, double c_adv)
+     double *restrict out, long n, long N, const line_t *restrict R, double a_v, double c_nb,
+     double c_f, double c_adv)
 {
-    BODY(WR, 0) /* the two ends of the line: wrapped references */
+    BODY(WR, 0) /* the two ends of the line: wrapped indices */
     BODY(WR, n - 1)
-    for (int c = 0; c < D; c++) { /* the interior: pointers pre-shifted, no wrap */
-        for (int q = 0; q < nused; q++) {
-            R->w[c][used[q]].p += R->w[c][used[q]].s;
-            R->u[c][used[q]].p += R->u[c][used[q]].s;
-        }
-        R->f[c].p += R->f[c].s;
-    }
     /* out never overlaps the inputs (the caller guarantees it): tell the vectorizer, which
      * otherwise gives up on runtime alias checks for this many streams. */
 #pragma GCC ivdep
     for (long k = 1; k < n - 1; k++) BODY(IN, k)
 }
 
-#define LINE(D, S, F, NB, ADV) line(D, S, F, NB, ADV, out + L * nrow, n, Nout, &R, used, nused, a_v, c_nb, c_f, c_adv)
+#define LINE(D, S, F, NB, ADV) line(D, S, F, NB, ADV, out + L * nrow, n, Nout, &R, a_v, c_nb, c_f, c_adv)
 /* Two specialisations per (D, scheme): substep 1 (no neighbour sum) and the general body, which
  * serves every other call with zero coefficients (see fsi_rhs). */
 #define DISPATCH(D, S)                                                                           \
-    if (flags == 5)                                                                              \
+    if (c_nb == 0.0)                                                                             \
         LINE(D, S, 1, 0, 1);                                                                     \
     else                                                                                         \
         LINE(D, S, 1, 1, 1);
@@ -140,47 +124,28 @@ rhs_lines(int d, long n, long lines, int ghost, int staggered, double *out, long
     if (!w || c_adv == 0.0) w = u, c_adv = 0.0;
     int f_is_u = (!f || c_f == 0.0);
     if (f_is_u) c_f = 0.0;
-    int flags = 1 | ((c_nb != 0.0) << 1) | 4;
-    /* The offsets the stencils read: x, x +- e_a, x - e_a + e_b (a != b). */
-    int used[1 + 2 * MAXD + MAXD * MAXD], nused = 0, offs[1 + 2 * MAXD + MAXD * MAXD][3];
-    for (int a = -1; a < d; a++) {
-        for (int b = -1; b < d; b++) {
-            int o[3] = {0, 0, 0};
-            if (a >= 0 && b >= 0 && a == b) continue;
-            if (a >= 0) o[a] -= 1;                /* (a, b) = (-1, -1): x; (a, -1): x - e_a */
-            if (b >= 0) o[b] += 1;                /* (-1, b): x + e_b; else x - e_a + e_b */
-            used[nused] = code(o);
-            offs[nused][0] = o[0], offs[nused][1] = o[1], offs[nused][2] = o[2];
-            nused++;
-        }
-    }
+    int nrows = (d == 2) ? 3 : 9;
     line_t R;
     for (long L = 0; L < lines; L++) {
         /* Element offsets of the neighbour lines along the leading axes: periodic, except
          * axis 0 of a slab (its ghost rows are there). */
         long m[2] = {L / (row / n), (d == 2) ? 0 : L % n}, step[2] = {row, n};
-        long plus[2], minus[2];
+        long shift[2][3] = {{0, 0, 0}, {0, 0, 0}};
         for (int a = 0; a < d - 1; a++) {
-            int wrap = !(ghost && a == 0);
-            plus[a] = (wrap && m[a] == n - 1) ? -(n - 1) * step[a] : step[a];
-            minus[a] = (wrap && m[a] == 0) ? (n - 1) * step[a] : -step[a];
+            int wrap_a = !(ghost && a == 0);
+            shift[a][0] = (wrap_a && m[a] == 0) ? (n - 1) * step[a] : -step[a];
+            shift[a][1] = 0;
+            shift[a][2] = (wrap_a && m[a] == n - 1) ? -(n - 1) * step[a] : step[a];
         }
         long base = base0 + L * n;
-        for (int q = 0; q < nused; q++) {
-            long delta = base;
-            for (int a = 0; a < d - 1; a++)
-                delta += (offs[q][a] > 0) ? plus[a] : (offs[q][a] < 0) ? minus[a] : 0;
-            long shift = offs[q][d - 1];
+        for (int r = 0; r < nrows; r++) { /* line code r = (o_0 + 1) + 3 (o_1 + 1) */
+            long delta = base + shift[0][r % 3] + ((d == 3) ? shift[1][r / 3] : 0);
             for (int c = 0; c < d; c++) {
-                ref_t ru = {u + c * Nin + delta, shift}, rw = {w + c * Nin + delta, shift};
-                R.u[c][used[q]] = ru;
-                R.w[c][used[q]] = rw;
+                R.u[c][r] = u + c * Nin + delta;
+                R.w[c][r] = w + c * Nin + delta;
             }
         }
-        for (int c = 0; c < d; c++) {
-            ref_t rf = {f_is_u ? u + c * Nin + base : f + c * N + L * n, 0};
-            R.f[c] = rf;
-        }
+        for (int c = 0; c < d; c++) R.f[c] = f_is_u ? u + c * Nin + base : f + c * N + L * n;
         if (d == 2 && !staggered) {
             DISPATCH(2, 0)
         } else if (d == 2) {

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fsi.fluid.fft import cache_dir
+from fsi.fluid.fft import cache_dir, empty_block
 
 SOURCE = Path(__file__).with_name("native.c")
 SLAB_SOURCE = Path(__file__).with_name("native_slab.c")  # the distributed fluid's (includes native.c)
@@ -148,7 +148,7 @@ class SpectralBox:
         self._ptrs = ptrs
 
     def empty_factors(self) -> np.ndarray:
-        return np.empty((2, self.modes))
+        return empty_block([(2, self.modes)])[0]
 
     def factors(self, q, scale, out=None) -> np.ndarray:
         out = self.empty_factors() if out is None else out

@@ -122,12 +122,10 @@ class NavierStokes(_Stepper):
 
         # Work arrays, allocated once: the two outputs (each written by its own backward plan)
         # and private copies of v, f for inputs that cannot be read in place.
-        self._v_half = self._fft.empty_physical()
-        self._v_new = self._fft.empty_physical()
+        self._v_half, self._v_new = self._fft.empty_physical(2)
         self._backward_half = self._fft.plan_backward(self._v_half, planner_effort)
         self._backward_new = self._fft.plan_backward(self._v_new, planner_effort)
-        self._v_in = np.empty(grid.vector_shape)
-        self._f_in = np.empty(grid.vector_shape)
+        self._v_in, self._f_in = self._fft.empty_physical(2)
         # The C kernels bound to those buffers (built or loaded now, not in the first step):
         # a step passes only its inputs' addresses (see native.rhs, native.SpectralBox).
         lib = native.library()
