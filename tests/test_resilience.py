@@ -278,17 +278,17 @@ def test_guard_non_finite(tmp_path):
 
 
 def test_guard_solid_fails_by_name(tmp_path):
-    """A compression the coarse graded mesh cannot follow. Where the solve fails depends on the
-    mesh gmsh makes (measured: step 2 on Debian 12's gmsh/dolfinx 0.5.2; the initial equilibrium
-    itself on Debian 13's): either way the error names the step, the SNES reason and the worst J,
+    """A compression the coarse graded mesh cannot follow (0.6 it still can, with full Newton
+    steps). Where the solve fails depends on the mesh gmsh makes (measured: step 2 on Debian 12's
+    gmsh/dolfinx 0.5.2; the initial equilibrium itself on Debian 13's): either way the error names the step, the SNES reason and the worst J,
     and a mid-run failure keeps a resumable checkpoint of the last good step."""
-    case = collagen_case("solid.compression=0.6", "solid.interior_spacing=1.0", "time.t_end=1e-4")  # graded
+    case = collagen_case("solid.compression=0.62", "solid.interior_spacing=1.0", "time.t_end=1e-4")  # graded
     out = tmp_path / "out"
     with pytest.raises(SolidSolveError) as info:
         run_case(case, out)
     msg = str(info.value)
     if msg.startswith("I: step 0, t = 0"):
-        assert "has no equilibrium" in msg and "J" in msg and "solid.compression = 0.6" in msg, msg
+        assert "has no equilibrium" in msg and "J" in msg and "solid.compression = 0.62" in msg, msg
         return
     with np.load(out / checkpoint.NAME) as z:
         step, rows, v = int(z["step"]), int(z["rows"]), z["v"]

@@ -282,6 +282,16 @@ class QuasiStaticSolid:
         snes.setJacobian(self._jacobian_callback, self._A)
         snes.setConvergenceTest(self._convergence_test)
         snes.setTolerances(max_it=self.max_iterations)
+        # Full Newton steps: the predictor starts each solve close, and a step that fails (a
+        # NaN residual from an inverted element, no convergence) is retried with a fresh
+        # tangent and then bisected (_solve_path). newtonls's default backtracking search costs
+        # a tangent product per iteration (0.6 ms at n = 128): the coupled step 4-6% dearer
+        # for the same iterations and the same results to 1e-12 (collagen study, measured).
+        # (An options default, so -<prefix>snes_linesearch_type still wins; petsc4py 3.18
+        # has no SNES.getLineSearch.)
+        opts = PETSc.Options()
+        if not opts.hasName(prefix + "snes_linesearch_type"):
+            opts.setValue(prefix + "snes_linesearch_type", "basic")
         ksp = snes.getKSP()
         ksp.setType("preonly")
         pc = ksp.getPC()
