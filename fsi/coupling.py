@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fsi.fluid.fft import empty_block
+from fsi.fluid.navier_stokes import _positive
 from fsi.ib import Markers, sampling
 
 
@@ -63,6 +64,10 @@ class CoupledSolver:
         # A structure with facets (``structure.facets``) gets bridge points on those longer than
         # sample_spacing (fsi.ib.sampling); the others, and every facet when it is None, none.
         facets = getattr(structure, "facets", None)
+        if sample_spacing is not None and (isinstance(sample_spacing, bool) or not (
+                isinstance(sample_spacing, (int, float, np.number)) and sample_spacing > 0)):
+            raise ValueError(f"sample_spacing must be a positive number (or None, or inf: no "
+                             f"sampling), got {sample_spacing!r}")
         self._bridge = lambda X: sampling.bridge(make, X, facets, sample_spacing)
         self.v = np.zeros(shape) if v0 is None else np.array(v0, dtype=float)
         if self.v.shape != shape:
@@ -76,7 +81,8 @@ class CoupledSolver:
 
     def step(self, dt: float, check=None) -> StepReport:
         """One step. ``check(report)``, if given, runs before the new state is committed: if it
-        raises, (v, X, t) stay at step n."""
+        raises, (v, X, t) stay at step n. A bad ``dt`` raises ValueError before anything moves."""
+        dt = _positive("dt", dt)
         grid, ns = self.grid, self.fluid
         # Substep 1 for the markers: X^{n+1/2} = X^n + dt/2 U(v^n, X^n).
         U_n = self._bridge(self.X).interpolate(self.v)

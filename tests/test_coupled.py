@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from fsi import config as cfg
+from fsi.coupling import CoupledSolver
+from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import oscillation_period, read_series
 from fsi.runner import run_case, stable_dt
 from fsi.studies import collagen
@@ -115,3 +117,27 @@ def test_uniform_compression_keeps_its_symmetry(tmp_path):
 def test_auto_dt_is_the_stated_fraction_of_the_stability_scale():
     case = collagen_case(n=128)
     assert case.time.safety * stable_dt(case) == pytest.approx(0.6 * (1 / 128) * math.sqrt(0.9969 / 2.138e7))
+
+
+@pytest.mark.parametrize("dt", [-0.1, 0.0, float("nan"), "0.1"])
+def test_bad_dt_raises_before_anything_moves(dt):
+    """A bad dt is refused naming it, before the structure is solved at a new position."""
+    from fsi.structures import SpringMembrane
+
+    grid = PeriodicGrid(16, 1.0, 2)
+    membrane = SpringMembrane.ellipse((0.5, 0.5), (0.3, 0.2), 40, 1.0)
+    solver = CoupledSolver(NavierStokes(grid, 1.0, 0.01), membrane, "peskin4", v0=np.ones(grid.vector_shape))
+    energy, X = membrane.energy(), solver.X.copy()
+    with pytest.raises(ValueError, match="dt must be"):
+        solver.step(dt)
+    assert membrane.energy() == energy and np.array_equal(solver.X, X) and solver.step_index == 0
+
+
+@pytest.mark.parametrize("spacing", [0.0, -1.0, float("nan"), "1"])
+def test_bad_sample_spacing_raises_at_construction(spacing):
+    from fsi.structures import SpringMembrane
+
+    grid = PeriodicGrid(16, 1.0, 2)
+    with pytest.raises(ValueError, match="sample_spacing must be"):
+        CoupledSolver(NavierStokes(grid, 1.0, 0.01), SpringMembrane.ellipse((0.5, 0.5), (0.3, 0.2), 40, 1.0),
+                      "peskin4", sample_spacing=spacing)

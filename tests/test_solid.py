@@ -270,6 +270,39 @@ def test_user_pc_from_options():
         assert np.abs(theirs.solve(u_b) - R0).max() <= 1e-9 * np.abs(R0).max()
 
 
+@pytest.mark.parametrize("search", ["basic", "bt"])
+def test_line_search_base_point_survives_its_trials(search):
+    """Evaluating the residual at a trial point leaves SNES's iterate where it was (a
+    backtracking search steps from it: X - lambda Y, not from the last trial), with the
+    default full steps and with a user's -<prefix>snes_linesearch_type bt; and the default
+    leaves no option behind for other objects with the prefix."""
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    if search == "bt":
+        opts["ls_snes_linesearch_type"] = "bt"
+    try:
+        m = create_unit_square(MPI.COMM_WORLD, 8, 8)
+        s = QuasiStaticSolid(m, HolzapfelGasserOgden(k1=5.0, k2=20.0, fibres=[[1, 1], [1, -1]], mu=1.0, kappa=5.0),
+                             petsc_prefix="ls_", max_bisections=0, max_iterations=50)
+    finally:
+        opts.delValue("ls_snes_linesearch_type")
+    assert not opts.hasName("ls_snes_linesearch_type")
+    moved, trials, residual = [], [0], s._residual_callback
+
+    def watched(snes, x, b):
+        before = snes.getSolution().getArray(readonly=True).copy()
+        trials[0] += x.handle != snes.getSolution().handle
+        residual(snes, x, b)
+        moved.append(np.abs(snes.getSolution().getArray(readonly=True) - before).max())
+
+    s.snes.setFunction(watched, s._b)
+    X = s.boundary_points
+    R = s.solve(np.column_stack([0.2 * X[:, 0] * np.sin(3 * X[:, 1]), 0.2 * X[:, 1] ** 2]))
+    assert trials[0] > 0 and max(moved) == 0.0
+    assert np.all(np.isfinite(R)) and s.residual_norms[-1] <= 1e-8 * np.linalg.norm(R)
+
+
 @pytest.mark.parametrize("name", ["neo-hookean", "hgo", "user-gent"])
 def test_kernel_flags_change_nothing(name):
     """The solver's kernels are compiled with compat.JIT_FLAGS (-fno-math-errno, for speed):

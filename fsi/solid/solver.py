@@ -15,7 +15,7 @@ the interior (the lifting). In a time loop the boundary moves smoothly and order
 its predictor leaves Newton ~30x less residual than the tangent step alone. SNES then
 iterates from there.
 In SNES the boundary rows are k (x - g) with k I in the Jacobian (k a stiffness
-scale, so they weigh like forces in the line search). The reaction is read off
+scale, so they weigh like forces in the residual norm). The reaction is read off
 the residual evaluation that tests convergence: no extra assembly.
 """
 
@@ -169,6 +169,10 @@ class QuasiStaticSolid:
         self._cached_b = None  # unconstrained residual at the current state, when known
         self._history = []  # [(boundary values, dofs, residual)] of the last solves, oldest first
         self._dx = self._x.duplicate()
+        # SNES iterates on its own vector: the callbacks copy each point they are given into
+        # _x (u's dofs, which the forms read), and a line search's base point must survive
+        # the evaluation of its trial points.
+        self._xs = self._x.duplicate()
         self._f0 = self._b.duplicate()
         self._lift = self._b.duplicate()
         self._fnorms = []
@@ -282,16 +286,18 @@ class QuasiStaticSolid:
         snes.setJacobian(self._jacobian_callback, self._A)
         snes.setConvergenceTest(self._convergence_test)
         snes.setTolerances(max_it=self.max_iterations)
-        # Full Newton steps: the predictor starts each solve close, and a step that fails (a
-        # NaN residual from an inverted element, no convergence) is retried with a fresh
-        # tangent and then bisected (_solve_path). newtonls's default backtracking search costs
-        # a tangent product per iteration (0.6 ms at n = 128): the coupled step 4-6% dearer
-        # for the same iterations and the same results to 1e-12 (collagen study, measured).
-        # (An options default, so -<prefix>snes_linesearch_type still wins; petsc4py 3.18
-        # has no SNES.getLineSearch.)
-        opts = PETSc.Options()
-        if not opts.hasName(prefix + "snes_linesearch_type"):
-            opts.setValue(prefix + "snes_linesearch_type", "basic")
+        # Full Newton steps: the predictor starts each solve close, and a solve that fails (a
+        # NaN residual from an inverted element, no convergence) is bisected (_solve_path; with
+        # a reused tangent, first retried with a fresh one). newtonls's default backtracking
+        # search costs a tangent product per iteration (0.6 ms at n = 128): the coupled step
+        # 4-6% dearer for the same iterations and the same results to 1e-12 (collagen study,
+        # measured). -<prefix>snes_linesearch_type still wins: the default is put in PETSc's
+        # options only for setFromOptions below, and taken out again (petsc4py 3.18 has no
+        # SNES.getLineSearch), so no other object with this prefix inherits it.
+        opts, key = PETSc.Options(), prefix + "snes_linesearch_type"
+        default_search = not opts.hasName(key)
+        if default_search:
+            opts.setValue(key, "basic")
         ksp = snes.getKSP()
         ksp.setType("preonly")
         pc = ksp.getPC()
@@ -319,7 +325,11 @@ class QuasiStaticSolid:
             pc.setFactorSolverType("mumps")
         else:
             raise ConfigError("a parallel solid needs PETSc with SuperLU_DIST or MUMPS for its LU solves")
-        snes.setFromOptions()  # the command line (-solid_...) overrides the defaults above
+        try:
+            snes.setFromOptions()  # the command line (-solid_...) overrides the defaults above
+        finally:
+            if default_search:
+                opts.delValue(key)
         self.snes = snes
 
     # -- SNES callbacks -------------------------------------------------------------
@@ -519,7 +529,10 @@ class QuasiStaticSolid:
         self._g = u_b[self._own_pos].ravel()
         self._predict(u_b)
         self._fnorms = []
-        self.snes.solve(None, self._x)
+        self._x.copy(self._xs)
+        self.snes.solve(None, self._xs)
+        self._xs.copy(self._x)
+        self._x.ghostUpdate(PETSc.InsertMode.INSERT, PETSc.ScatterMode.FORWARD)
         reason = self.snes.getConvergedReason()
         self.newton_iterations = 1 + self.snes.getIterationNumber()
         self.residual_norms = list(self._fnorms)
