@@ -18,8 +18,8 @@ Per substep:
 - the pointwise solve and projection on that box (one C pass, the serial one's arithmetic);
 - the inverse FFT back to the slab.
 
-The only collective the step adds to mpi4py-fft's is one small allreduce (the finiteness check,
-so that bad input raises on every rank, never on one). Diagnostics: ``kinetic_energy`` and
+The only collectives the step adds to mpi4py-fft's are two small allreduces (the input checks:
+shapes and dtypes, then finiteness, so that bad input raises on every rank, never on one). Diagnostics: ``kinetic_energy`` and
 ``dissipation_rate`` are global (allreduce); ``divergence``, ``vorticity``, ``advection`` and
 ``project`` act on the local slab (the first three with one ghost exchange).
 
@@ -157,8 +157,7 @@ class DistributedNavierStokes(_Stepper):
     def step(self, v, f, dt):
         """One Lai-Peskin step on the slab: returns (v^{n+1/2}, v^{n+1}), the reused buffers."""
         dt = _positive("dt", dt)
-        v = self._field("v", v, finite=False)
-        f = self._field("f", f, finite=False)
+        v, f = self._fields(v=v, f=f)
         if f.dtype != np.float64 or not f.flags.c_contiguous or np.may_share_memory(f, self._v_half):
             np.copyto(self._f_in, f)  # f is read after v_half is written
             f = self._f_in
@@ -266,6 +265,19 @@ class DistributedNavierStokes(_Stepper):
         return pad
 
     # -- validation -------------------------------------------------------------------------------
+    def _fields(self, **arrays):
+        """The step's shape and dtype checks of its inputs, agreed by all ranks in one allreduce
+        (finiteness is the step's later, free check)."""
+        checked, msg = [], None
+        for name, x in arrays.items():
+            try:
+                checked.append(self._field(name, x, finite=False, collective=False))
+            except ValueError as exc:
+                msg = msg or str(exc)
+        if self.comm.allreduce(msg is not None, op=MPI.LOR):
+            raise ValueError(msg or "v, f: bad input on another rank (its own message says which)")
+        return checked
+
     def _field(self, name, x, finite=True, collective=True):
         """Check a local slab. The verdict is agreed by all ranks (one allreduce) before anyone
         raises, so a bad slab on one rank raises on all of them, each with its own message."""

@@ -8,10 +8,9 @@ folds 1/N^d into its own Fourier-space multipliers, which costs nothing there.
 
 from __future__ import annotations
 
-import ctypes
 import math
+import mmap
 import os
-import sys
 import tempfile
 from pathlib import Path
 
@@ -22,35 +21,29 @@ _PLANNER_EFFORTS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAU
 
 
 _HUGE_PAGE = 2 << 20
-_MADV_HUGEPAGE = 14  # Linux's <sys/mman.h>
-
-
-def _advise_huge_pages(address: int, length: int) -> None:
-    # A hint: a kernel without transparent huge pages (or another OS) keeps 4 KB pages.
-    if sys.platform.startswith("linux"):
-        try:
-            ctypes.CDLL(None).madvise(ctypes.c_void_p(address), ctypes.c_size_t(length), _MADV_HUGEPAGE)
-        except (OSError, AttributeError):
-            pass
 
 
 def empty_block(shapes, dtype=np.float64) -> list[np.ndarray]:
     """New arrays of ``shapes``, back to back in one block of memory, each 64-byte aligned (FFTW's
-    SIMD alignment). A block of 256 KB or more is aligned to 2 MB and advised to the kernel as
-    transparent huge pages: a step streams several MB through its buffers, and with 4 KB pages
-    the TLB misses made the FFTs of a 2D n = 256 step ~10% slower (the step ~3%; measured)."""
+    SIMD alignment). A block of 1 MB or more is its own anonymous mapping (unmapped with the
+    last array), its arrays from a 2 MB boundary on, advised to the kernel as transparent huge
+    pages: a step streams several MB through its buffers, and with 4 KB pages the TLB misses
+    made the FFTs of a 2D n = 256 step ~10% slower (the step ~3%; measured)."""
     dtype = np.dtype(dtype)
     offsets, total = [], 0
     for shape in shapes:
         offsets.append(total)
         total += -(-math.prod(shape) * dtype.itemsize // 64) * 64
-    huge = total >= _HUGE_PAGE // 8
-    align = _HUGE_PAGE if huge else 64
-    length = -(-total // align) * align
-    raw = np.empty(length + align, dtype=np.uint8)
-    start = -raw.ctypes.data % align
-    if huge:
-        _advise_huge_pages(raw.ctypes.data + start, length)
+    if total >= _HUGE_PAGE // 2:
+        length = -(-total // _HUGE_PAGE) * _HUGE_PAGE
+        block = mmap.mmap(-1, length + _HUGE_PAGE)
+        raw = np.frombuffer(block, dtype=np.uint8)  # holds the mapping open
+        start = -raw.ctypes.data % _HUGE_PAGE
+        if hasattr(mmap, "MADV_HUGEPAGE"):  # Linux; elsewhere plain pages
+            block.madvise(mmap.MADV_HUGEPAGE, start, length)
+    else:
+        raw = np.empty(total + 64, dtype=np.uint8)
+        start = -raw.ctypes.data % 64
     return [raw[start + o:start + o + math.prod(shape) * dtype.itemsize].view(dtype).reshape(shape)
             for o, shape in zip(offsets, shapes)]
 

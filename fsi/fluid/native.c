@@ -165,8 +165,8 @@ rhs_lines(int d, long n, long lines, int ghost, int staggered, double *out, long
  *         + c_adv sum_j [F_ij(x) w_i(x + e_j) - F_ij(x - e_j) w_i(x - e_j)],
  *   F_ij(x) = w_j(x) + w_j(x + e_s),   s = j (collocated) or s = i (staggered).
  *
- * Terms whose coefficient is 0 are skipped (their arrays may then be NULL). out must not
- * overlap u, w or f. Its grid lines are nrow >= n doubles apart (n + 2: the padded layout of
+ * w and f may be NULL when their coefficient is 0 (u is then read in their place, times 0);
+ * the neighbour sum is skipped when c_nb = 0. out must not overlap u, w or f. Its grid lines are nrow >= n doubles apart (n + 2: the padded layout of
  * an in-place real FFT, which writes the spectrum over the right-hand side); the inputs are
  * dense. */
 CLONES void fsi_rhs(int d, long n, int staggered, double *out, long nrow, const double *u, const double *w,
