@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -198,9 +199,35 @@ def _error_agreement():
     return agree
 
 
+def _petsc_options(extra, parser):
+    """The solid's PETSc options among the arguments argparse does not know (``-solid_snes_monitor``,
+    ``-solid_pc_type lu``: a key, and a value unless the next token is another key) into PETSc's
+    options database; anything else is refused as argparse would. A value with spaces is not
+    supported (PETSC_OPTIONS would split it)."""
+    options, i = [], 0
+    while i < len(extra):
+        key = extra[i]
+        if not (key.startswith("-solid_") and len(key) > len("-solid_")):
+            parser.error(f"unrecognized arguments: {' '.join(extra[i:])} (PETSc options of the solid "
+                         f"start with -solid_, e.g. -solid_snes_monitor)")
+        is_key = i + 1 < len(extra) and extra[i + 1][:1] == "-" and extra[i + 1][1:2].isalpha()
+        value = extra[i + 1] if i + 1 < len(extra) and not is_key else None
+        options.append((key[1:], value))
+        i += 1 if value is None else 2
+    if options:
+        # Also in PETSC_OPTIONS, which the cases of `fsi study` (subprocesses) read at start-up.
+        given = " ".join(f"-{k}" + ("" if v is None else f" {v}") for k, v in options)
+        os.environ["PETSC_OPTIONS"] = f"{os.environ.get('PETSC_OPTIONS', '')} {given}".strip()
+        from petsc4py import PETSc
+
+        for key, value in options:
+            PETSc.Options().setValue(key, "" if value is None else value)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    _petsc_options(extra, parser)
     if args.command is None:
         parser.print_help()
         return 0

@@ -190,6 +190,9 @@ class Run:
             self.n_steps = min(self.n_steps, case.time.max_steps)
         if resume and not (self.out / checkpoint.NAME).exists():
             raise FsiError(f"--resume {self.out}: no {checkpoint.NAME} there to resume from")
+        # A resume is checked (ranks, case) before the set-up, and before the folder's case.toml
+        # is replaced: a refused one changes nothing there.
+        resumed = self._resumable() if resume else None
         if self.rank == 0:
             self.out.mkdir(parents=True, exist_ok=True)
             (self.out / "case.toml").write_text(cfg.dumps(case))
@@ -226,7 +229,7 @@ class Run:
         self.E0 = self.structure.energy()
         self.A0 = enclosed_area(X0, self.centre) if fl.dim == 2 else math.nan
         if resume:
-            self._resume()
+            self._resume(*resumed)
         else:
             self._start(X0)
 
@@ -243,7 +246,8 @@ class Run:
             self._snapshot(0.0, X0, self.solver.v)
         self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > 0)
 
-    def _resume(self):
+    def _resumable(self):
+        """The checkpoint's (structure state, the rest), if this run may resume from it."""
         mine, st = checkpoint.read(self.out, self.comm)
         then, now = str(st.get("case", "")), _physics(self.case)
         if then and then != now:
@@ -252,6 +256,9 @@ class Run:
             raise FsiError(f"--resume {self.out}: the checkpoint is of another case ({', '.join(diff)} differ); "
                            f"resume with the case it was written with (only time.t_end, time.max_steps and "
                            f"[output] may change)")
+        return mine, st
+
+    def _resume(self, mine, st):
         s = self.solver
         s.v[...] = self.ns.local_part(st["v"]) if self.distributed else st["v"]  # the checkpoint's v is global
         s.X = st["X"].copy()
@@ -260,6 +267,8 @@ class Run:
         self.dissipated, self.rows, self.snapshots = float(st["dissipated"]), int(st["rows"]), int(st["snapshots"])
         self.E0, self.A0 = float(st["E0"]), float(st["A0"])
         if self.rank == 0:
+            if self.case.output.fields:  # [output] may change on resume
+                self.fields_dir.mkdir(exist_ok=True)
             checkpoint.truncate_series(self.out / "series.csv", self.rows)
             self.series = SeriesWriter(self.out / "series.csv", COLUMNS, append=True)
             if self.pvd.path.exists():
@@ -308,9 +317,12 @@ class Run:
         """What the figures need (npz) and the ParaView fields, at time t (collective)."""
         fe = isinstance(self.structure, FESolid)
         plot = self.structure.solid.plot_data() if fe and self.grid.dim == 2 else None
-        if fe and self.case.output.fields:
-            self.structure.solid.write_fields(self.fields_dir / "solid.xdmf", t)
         k = self.snapshots
+        if fe and self.case.output.fields:  # a file a snapshot: a resume rewrites only its own
+            from fsi.solid.output import SolidOutput
+
+            with SolidOutput(self.structure.solid, self.fields_dir / f"solid_{k:03d}.xdmf") as out:
+                out.write(t)
         self.snapshots += 1
         self.snap_times.append(t)
         if self.distributed:  # the slabs' velocity and vorticity gathered on rank 0

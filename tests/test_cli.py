@@ -45,7 +45,20 @@ def test_run_writes_series_fields_and_summary(tmp_path):
     assert (d / "summary.toml").exists() and (d / "case.toml").exists()
     assert len(list(d.glob("snapshot_*.npz"))) == 2
     assert len(list((d / "fields").glob("fluid_*.vti"))) == 2 and (d / "fluid.pvd").exists()
-    assert (d / "fields" / "solid.xdmf").exists()
+    assert len(list((d / "fields").glob("solid_*.xdmf"))) == 2
+
+
+def test_solid_petsc_options_pass_through(tmp_path):
+    """PETSc options of the solid on the command line reach its SNES; anything else is refused."""
+    case = tmp_path / "c.toml"
+    case.write_text(fsi_cli("case", "I").stdout)
+    base = ["run", str(case), "-o", str(tmp_path / "out"), "--set", "fluid.n=32", "--set", "time.t_end=5e-6",
+            "--set", "output.snapshot_times=[]", "--set", "output.fields=false"]
+    out = fsi_cli(*base, "-solid_snes_monitor", "-solid_snes_max_it", "30")
+    assert out.returncode == 0, out.stderr
+    assert "SNES Function norm" in out.stdout + out.stderr
+    bad = fsi_cli(*base, "--bogus")
+    assert bad.returncode == 2 and "unrecognized arguments: --bogus" in bad.stderr
 
 
 def test_bad_case_fails_before_running(tmp_path):

@@ -202,8 +202,10 @@ def test_resume_refuses_another_case_or_no_checkpoint(tmp_path):
     case = membrane_case("time.t_end=0.05", "output.checkpoint_every=2")
     run_case(case, tmp_path / "a")
     other = membrane_case("time.t_end=0.05", "fluid.viscosity=0.02")
+    before = (tmp_path / "a" / "case.toml").read_text()
     with pytest.raises(FsiError, match=r"another case \(fluid\.viscosity differ\)"):
         run_case(other, tmp_path / "a", resume=True)
+    assert (tmp_path / "a" / "case.toml").read_text() == before  # a refused resume changes nothing
     with pytest.raises(FsiError, match="no checkpoint.npz there"):
         run_case(case, tmp_path / "empty", resume=True)
     # A longer t_end continues the run: the same rows as a run to the longer end at once.
@@ -455,3 +457,23 @@ def test_malformed_case_file_names_line_and_column(tmp_path, line, junk):
         cfg.load_case(path)
     at = int(str(info.value).split("at line ")[1].split(",")[0])
     assert at == line + 1
+
+
+def test_resume_keeps_the_fields_already_written(tmp_path):
+    """A resumed run rewrites only the snapshots after its checkpoint: the solid's and the
+    fluid's field files of the earlier ones are left as they were, and fields switched on at
+    the resume get their folder."""
+    snaps = "output.snapshot_times=[0.0, 4e-5, 3e-4]"
+    out = tmp_path / "out"
+    run_case(collagen_case("time.t_end=4e-4", "time.max_steps=40", "output.fields=true", snaps), out)
+    fields = out / "fields"  # stopped at step 40 (t = 1.6e-4 s), two snapshots written
+    first = {p.name: p.stat().st_mtime_ns for p in fields.glob("*_00[01].*")}
+    assert {"solid_000.xdmf", "solid_001.xdmf", "fluid_000.vti", "fluid_001.vti"} <= set(first)
+    run_case(collagen_case("time.t_end=4e-4", "output.fields=true", snaps), out, resume=True)
+    assert {p.name: p.stat().st_mtime_ns for p in fields.glob("*_00[01].*")} == first
+    assert sorted(p.name for p in fields.glob("solid_*.xdmf")) == ["solid_000.xdmf", "solid_001.xdmf", "solid_002.xdmf"]
+    off = tmp_path / "off"
+    run_case(collagen_case("time.t_end=4e-4", "time.max_steps=40", snaps), off)  # fields off
+    assert not (off / "fields").exists()
+    run_case(collagen_case("time.t_end=4e-4", "output.fields=true", snaps), off, resume=True)
+    assert (off / "fields" / "solid_002.xdmf").exists() and (off / "fields" / "fluid_002.vti").exists()

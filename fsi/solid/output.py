@@ -52,8 +52,9 @@ class SolidOutput:
 
     def __init__(self, solid, path):
         self.solid = solid
-        self.fields = _Fields(solid)
-        f = self.fields
+        if getattr(solid, "_output_fields", None) is None:  # built once a solid (JIT, spaces)
+            solid._output_fields = _Fields(solid)
+        self.fields = f = solid._output_fields
         self.file = XDMFFile(solid.comm, str(path), "w")
         self.file.write_mesh(solid.mesh.mesh)
         self.vtx = []
