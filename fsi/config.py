@@ -25,7 +25,8 @@ INITIAL_STATES = ("seed", "ellipse", "uniform", "none")
 
 
 def _fail(section, key, value, allowed):
-    raise ConfigError(f"{section}.{key} = {value!r} is invalid: {allowed}")
+    name = f"{section}.{key}" if section else key  # the case's top-level keys have no section
+    raise ConfigError(f"{name} = {value!r} is invalid: {allowed}")
 
 
 def _check(cond, section, key, value, allowed):

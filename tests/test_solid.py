@@ -166,6 +166,20 @@ def cook(spacing, degree, load, **kw):
     return solid
 
 
+def test_loads_change_nothing_when_refused_or_failed():
+    """A bad load value, or a solve that fails with new loads, leaves the loads (and the state)
+    as they were."""
+    solid = cook(8.0, 1, 1e-4, body_force=True, max_bisections=0)
+    loads, state = solid._loads(), solid.state()
+    with pytest.raises(ConfigError, match="body_force"):
+        solid.set_loads(traction=(0.0, 1.0), body_force=(1.0, np.nan))
+    with pytest.raises(SolidSolveError):
+        solid.solve(None, traction=(0.0, 50.0))  # far past what the membrane can carry
+    for a, b in zip(solid._loads()[0] + [solid._loads()[1]], loads[0] + [loads[1]]):
+        assert np.array_equal(a, b)
+    assert np.array_equal(solid.state(), state)
+
+
 def test_cook_small_load():
     eps = 1e-4
     vals = [cook(h, 2, eps).displacement_at((48, 52))[1] / eps for h in (4.0, 2.0)]
@@ -357,6 +371,16 @@ def test_parallel_matches_serial():
 def test_bad_parameters(kw, word):
     with pytest.raises(ConfigError, match=word):
         NeoHookean(**kw)
+
+
+@pytest.mark.parametrize("kw", [dict(rtol=0.0), dict(rtol="1e-8"), dict(atol=-1.0), dict(reuse_ratio=1.0),
+                                dict(max_iterations=0), dict(max_iterations=2.5), dict(max_bisections=-1),
+                                dict(quadrature_degree=0), dict(rtol=float("nan"))])
+def test_bad_solver_parameters_name_themselves(kw):
+    (name, value), = kw.items()
+    m = create_unit_square(MPI.COMM_WORLD, 2, 2)
+    with pytest.raises(ConfigError, match=rf"^{name} = .* is invalid: .* is required"):
+        QuasiStaticSolid(m, NeoHookean(E=1.0, nu=0.3), **kw)
 
 
 def test_unknown_material():

@@ -57,6 +57,14 @@ def cauchy_stress(material, u):
     return P * F.T / ufl.det(F)
 
 
+def _number(name, value, ok, allowed, integer=False):
+    """ConfigError naming the parameter, its value and what is allowed, unless value is a real
+    (an integer if ``integer``) number for which ok(value) holds."""
+    kinds = (int, np.integer) if integer else (int, float, np.integer, np.floating)
+    if isinstance(value, bool) or not isinstance(value, kinds) or not np.isfinite(value) or not ok(value):
+        raise ConfigError(f"{name} = {value!r} is invalid: {allowed} is required")
+
+
 def von_mises(sigma):
     s = sigma - ufl.tr(sigma) / 3 * ufl.Identity(3)
     return ufl.sqrt(1.5 * ufl.inner(s, s))
@@ -94,9 +102,14 @@ class QuasiStaticSolid:
             raise ConfigError(f"material must be an fsi.solid Material, got {material!r}")
         if not (isinstance(degree, (int, np.integer)) and 1 <= degree <= 4):
             raise ConfigError(f"solid degree = {degree!r} must be an integer in 1..4")
-        if not (rtol > 0 and atol >= 0 and max_iterations >= 1 and 0 < reuse_ratio < 1):
-            raise ConfigError(f"bad solver tolerances rtol={rtol!r}, atol={atol!r}, "
-                              f"max_iterations={max_iterations!r}, reuse_ratio={reuse_ratio!r}")
+        _number("rtol", rtol, lambda x: x > 0, "a positive number")
+        _number("atol", atol, lambda x: x >= 0, "a number >= 0")
+        _number("reuse_ratio", reuse_ratio, lambda x: 0 < x < 1, "a number in (0, 1)")
+        _number("max_iterations", max_iterations, lambda x: x >= 1, "an integer >= 1", integer=True)
+        _number("max_bisections", max_bisections, lambda x: x >= 0, "an integer >= 0", integer=True)
+        if quadrature_degree is not None:
+            _number("quadrature_degree", quadrature_degree, lambda x: x >= 1, "an integer >= 1 (or None)",
+                    integer=True)
         self.material = material
         self.mesh = as_solid_mesh(mesh)
         msh = self.mesh.mesh
@@ -410,15 +423,29 @@ class QuasiStaticSolid:
         if unknown:
             raise ConfigError(f"traction on tags {sorted(unknown)}: the solid was built with "
                               f"traction_tags={sorted(self._traction)}")
+        if body_force is not None and self._body is None:
+            raise ConfigError("body_force given but the solid was built with body_force=False")
+        # Every value checked before any is applied: a bad one changes nothing.
+        values = {tag: self._vector(traction.get(tag, np.zeros(self.dim)), f"traction[{tag}]")
+                  for tag in self._traction}
+        body = None if body_force is None else self._vector(body_force, "body_force")
         self._cached_b = None  # the loads change the residual
         self._history = []  # and the map from boundary values to solutions
         for tag, c in self._traction.items():
-            c.value[:] = self._vector(traction.get(tag, np.zeros(self.dim)), f"traction[{tag}]")
-        if body_force is not None:
-            if self._body is None:
-                raise ConfigError("body_force given but the solid was built with body_force=False")
-            self._body.value[:] = self._vector(body_force, "body_force")
-            self._cached_b = None
+            c.value[:] = values[tag]
+        if body is not None:
+            self._body.value[:] = body
+
+    def _loads(self):
+        """The current dead loads' values (to put back if a solve with new ones fails)."""
+        return ([c.value.copy() for c in self._traction.values()],
+                None if self._body is None else self._body.value.copy())
+
+    def _set_load_values(self, loads):
+        for c, value in zip(self._traction.values(), loads[0]):
+            c.value[:] = value
+        if loads[1] is not None:
+            self._body.value[:] = loads[1]
 
     def _vector(self, value, name):
         a = np.asarray(value, dtype=float).ravel()
@@ -438,13 +465,14 @@ class QuasiStaticSolid:
             raise ConfigError(f"boundary displacement has shape {u_b.shape}, expected {(M, dim)}")
         if not np.all(np.isfinite(u_b)):
             raise ConfigError("boundary displacement has non-finite entries")
+        memory, loads = self.state(), self._loads()
         if traction is not None or body_force is not None:
             self.set_loads(traction, body_force)
-        memory = self.state()
         try:
             self._solve_path(self._g_full, u_b, 0)
         except SolidSolveError:
-            self.set_state(memory)  # all of it, the lagged tangent too: as if never called
+            self._set_load_values(loads)  # the loads and all the state, the lagged tangent too:
+            self.set_state(memory)        # as if never called
             raise
         react = np.zeros((M, dim))
         react[self._own_pos] = self._reaction_rows.reshape(-1, self._bs)
