@@ -465,6 +465,13 @@ def test_native_kernels_are_built_once_into_the_cache(tmp_path):
         out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
         assert out.returncode == 0, out.stderr
     assert len(list((tmp_path / "fsi").glob("native-*.so"))) == 1
+    # A damaged cache entry (truncated) is not fatal: the kernels are built afresh.
+    so, = (tmp_path / "fsi").glob("native-*.so")
+    so.write_bytes(so.read_bytes()[:100])
+    code = ("import numpy as np; from fsi.fluid import native; u = np.ones((2, 8, 8)); "
+            "print(native.rhs(np.empty((2, 8, 8)), u, u, u, 1.0, 0.0, 1.0, 0.0, False).sum())")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "256.0", out.stderr
 
 
 @pytest.mark.parametrize("name", ["mac", "Staggered", 3, None])

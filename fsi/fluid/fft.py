@@ -73,6 +73,7 @@ def load_wisdom(path: Path) -> None:
 def save_wisdom(path: Path) -> None:
     # FFTW's wisdom strings are text, so NUL separates the three precisions. Written to a
     # temporary file and renamed: cases running side by side never read half a file.
+    tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".wisdom-")
@@ -80,7 +81,9 @@ def save_wisdom(path: Path) -> None:
             fh.write(b"\0".join(pyfftw.export_wisdom()))
         os.replace(tmp, path)
     except OSError:
-        pass  # a read-only home costs planning time, not correctness
+        if tmp is not None and os.path.exists(tmp):  # a full disk, say: leave no litter
+            os.unlink(tmp)
+        # a read-only home costs planning time, not correctness
 
 
 def check_planning(threads, planner_effort) -> None:

@@ -77,10 +77,17 @@ def _load(source: bytes, main: Path, prefix: str) -> ctypes.CDLL:
                 if os.path.exists(tmp):
                     os.unlink(tmp)
         except OSError:  # a read-only cache: build privately (dlopen keeps the file alive)
-            tmpdir = tempfile.mkdtemp(prefix=f"fsi-{prefix}-")
-            path = Path(tmpdir) / f"{prefix}.so"
-            _build(main, path)
-    return ctypes.CDLL(str(path))
+            return ctypes.CDLL(str(_build_private(main, prefix)))
+    try:
+        return ctypes.CDLL(str(path))
+    except OSError:  # a damaged cache entry (say, a truncated copy): build afresh, privately
+        return ctypes.CDLL(str(_build_private(main, prefix)))
+
+
+def _build_private(main: Path, prefix: str) -> Path:
+    path = Path(tempfile.mkdtemp(prefix=f"fsi-{prefix}-")) / f"{prefix}.so"
+    _build(main, path)
+    return path
 
 
 @functools.cache
