@@ -271,7 +271,9 @@ def test_bad_inputs(rng):
         m.interpolate(np.zeros((2, 16, 16), complex))
     with pytest.raises(ValueError, match=r"forces F must have shape \(5, 2\), got shape \(2, 5\)"):
         m.spread(np.zeros((2, 5)))
-    with pytest.raises(ValueError, match=r"out must be a float64 array of shape \(2, 16, 16\)"):
+    with pytest.raises(ValueError, match=r"out must be a C-contiguous float64 array of shape \(2, 16, 16\)"):
         m.spread(np.zeros((5, 2)), out=np.zeros((2, 16, 8)))
-    with pytest.raises(ValueError, match=r"out must be a float64 array of shape \(5, 2\)"):
+    with pytest.raises(ValueError, match=r"out must be a C-contiguous float64 array of shape \(5, 2\)"):
         m.interpolate(np.zeros((2, 16, 16)), out=np.zeros((5, 2), np.float32))
+    with pytest.raises(ValueError, match=r"of shape \(5, 2\), got \(5, 2\), dtype float64, not C-contiguous"):
+        m.interpolate(np.zeros((2, 16, 16)), out=np.zeros((2, 5)).T)

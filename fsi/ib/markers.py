@@ -236,9 +236,11 @@ class _Bridge:
     def _check_out(name, out, shape):
         if out is None:
             return np.empty(shape)
-        if not isinstance(out, np.ndarray) or out.shape != shape or out.dtype != np.float64:
-            desc = f"{out.shape}, dtype {out.dtype}" if isinstance(out, np.ndarray) else type(out).__name__
-            raise ValueError(f"{name} must be a float64 array of shape {shape}, got {desc}")
+        if (not isinstance(out, np.ndarray) or out.shape != shape or out.dtype != np.float64
+                or not out.flags.c_contiguous):  # written in place, also by MPI (a raw buffer)
+            desc = (f"{out.shape}, dtype {out.dtype}{'' if out.flags.c_contiguous else ', not C-contiguous'}"
+                    if isinstance(out, np.ndarray) else type(out).__name__)
+            raise ValueError(f"{name} must be a C-contiguous float64 array of shape {shape}, got {desc}")
         return out
 
 
