@@ -545,12 +545,13 @@ def test_empty_block_arrays_are_aligned_disjoint_and_writable(shapes):
 def test_big_blocks_are_advised_as_huge_pages():
     from fsi.fluid.fft import empty_block
     a, = empty_block([(2, 256, 256)])
+    a[...] = 1.0  # touched: private anonymous memory (a shared mapping would be shmem, never huge)
     assert a.ctypes.data % (2 << 20) == 0
-    flags, lo = None, None
+    fields, lo, hi = {}, None, None
     for line in Path("/proc/self/smaps").read_text().splitlines():  # the mapping holding a
         head = line.split()[0]
         if "-" in head and all(c in "0123456789abcdef-" for c in head):
             lo, hi = (int(x, 16) for x in head.split("-"))
-        elif head == "VmFlags:" and lo <= a.ctypes.data < hi:
-            flags = line.split()[1:]
-    assert flags is not None and "hg" in flags
+        elif lo <= a.ctypes.data < hi:
+            fields[head.rstrip(":")] = line.split()[1:]
+    assert "hg" in fields["VmFlags"] and int(fields["Anonymous"][0]) >= a.nbytes // 1024

@@ -36,7 +36,8 @@ def empty_block(shapes, dtype=np.float64) -> list[np.ndarray]:
         total += -(-math.prod(shape) * dtype.itemsize // 64) * 64
     if total >= _HUGE_PAGE // 2:
         length = -(-total // _HUGE_PAGE) * _HUGE_PAGE
-        block = mmap.mmap(-1, length + _HUGE_PAGE)
+        # Private (not shared with a forked child; and shared memory gets no huge pages).
+        block = mmap.mmap(-1, length + _HUGE_PAGE, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
         raw = np.frombuffer(block, dtype=np.uint8)  # holds the mapping open
         start = -raw.ctypes.data % _HUGE_PAGE
         if hasattr(mmap, "MADV_HUGEPAGE"):  # Linux; elsewhere plain pages
