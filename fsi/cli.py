@@ -126,7 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     override = dict(action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override a case value (repeatable), e.g. --set fluid.n=64")
 
-    r = sub.add_parser("run", help="run one case file")
+    r = sub.add_parser("run", help="run one case file",
+                       epilog="PETSc options of the solid's Newton solver may follow, e.g. -solid_snes_monitor "
+                              "(fsi study passes them to its cases too)")
     r.add_argument("case", help="a TOML case file")
     where = r.add_mutually_exclusive_group(required=True)
     where.add_argument("-o", "--output", help="output directory")
