@@ -206,14 +206,20 @@ def _petsc_options(extra, parser):
     ``-solid_pc_type lu``: a key, and a value unless the next token is another key) into PETSc's
     options database; anything else is refused as argparse would. A value with spaces is not
     supported (PETSC_OPTIONS would split it)."""
+    def is_key(token):  # "-x...", not a negative number
+        try:
+            float(token)
+            return False
+        except ValueError:
+            return token.startswith("-")
+
     options, i = [], 0
     while i < len(extra):
         key = extra[i]
-        if not (key.startswith("-solid_") and len(key) > len("-solid_")):
+        if not (key.startswith("-solid_") and len(key) > len("-solid_") and "=" not in key):
             parser.error(f"unrecognized arguments: {' '.join(extra[i:])} (PETSc options of the solid "
-                         f"start with -solid_, e.g. -solid_snes_monitor)")
-        is_key = i + 1 < len(extra) and extra[i + 1][:1] == "-" and extra[i + 1][1:2].isalpha()
-        value = extra[i + 1] if i + 1 < len(extra) and not is_key else None
+                         f"start with -solid_ and take their value as the next word, e.g. -solid_pc_type lu)")
+        value = extra[i + 1] if i + 1 < len(extra) and not is_key(extra[i + 1]) else None
         options.append((key[1:], value))
         i += 1 if value is None else 2
     if options:

@@ -57,8 +57,9 @@ def test_solid_petsc_options_pass_through(tmp_path):
     out = fsi_cli(*base, "-solid_snes_monitor", "-solid_snes_max_it", "30")
     assert out.returncode == 0, out.stderr
     assert "SNES Function norm" in out.stdout + out.stderr
-    bad = fsi_cli(*base, "--bogus")
-    assert bad.returncode == 2 and "unrecognized arguments: --bogus" in bad.stderr
+    for extra in (["--bogus"], ["-solid_snes_monitor", "--bogus"], ["-solid_pc_type=lu"]):
+        bad = fsi_cli(*base, *extra)
+        assert bad.returncode == 2 and f"unrecognized arguments: {extra[-1]}" in bad.stderr, extra
 
 
 def test_bad_case_fails_before_running(tmp_path):

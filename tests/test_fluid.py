@@ -472,6 +472,7 @@ def test_native_kernels_are_built_once_into_the_cache(tmp_path):
             "print(native.rhs(np.empty((2, 8, 8)), u, u, u, 1.0, 0.0, 1.0, 0.0, False).sum())")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "256.0", out.stderr
+    assert so.stat().st_size > 100  # and the cache entry repaired, for the next process
 
 
 @pytest.mark.parametrize("name", ["mac", "Staggered", 3, None])

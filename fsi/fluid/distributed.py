@@ -275,7 +275,7 @@ class DistributedNavierStokes(_Stepper):
             except ValueError as exc:
                 msg = msg or str(exc)
         if self.comm.allreduce(msg is not None, op=MPI.LOR):
-            raise ValueError(msg or "v, f: bad input on another rank (its own message says which)")
+            raise ValueError(msg or f"{', '.join(arrays)}: bad input on another rank (its own message says which)")
         return checked
 
     def _field(self, name, x, finite=True, collective=True):

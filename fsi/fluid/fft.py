@@ -40,8 +40,10 @@ def empty_block(shapes, dtype=np.float64) -> list[np.ndarray]:
         block = mmap.mmap(-1, length + _HUGE_PAGE, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
         raw = np.frombuffer(block, dtype=np.uint8)  # holds the mapping open
         start = -raw.ctypes.data % _HUGE_PAGE
-        if hasattr(mmap, "MADV_HUGEPAGE"):  # Linux; elsewhere plain pages
+        try:  # a hint (Linux): a kernel without transparent huge pages keeps 4 KB ones
             block.madvise(mmap.MADV_HUGEPAGE, start, length)
+        except (AttributeError, OSError):
+            pass
     else:
         raw = np.empty(total + 64, dtype=np.uint8)
         start = -raw.ctypes.data % 64

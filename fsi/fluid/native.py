@@ -25,6 +25,7 @@ import functools
 import hashlib
 import os
 import shlex
+import shutil
 import subprocess
 import tempfile
 from pathlib import Path
@@ -65,29 +66,40 @@ def _load(source: bytes, main: Path, prefix: str) -> ctypes.CDLL:
     key = hashlib.sha256(b"\0".join([source, " ".join(compiler() + list(FLAGS)).encode(),
                                      version.encode(), os.uname().machine.encode()])).hexdigest()[:16]
     path = cache_dir() / f"{prefix}-{key}.so"
-    if not path.exists():
+    for fresh in (False, True):
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{prefix}-", suffix=".so")
-            os.close(fd)
-            try:
-                _build(main, Path(tmp))
-                os.replace(tmp, path)
-            finally:
-                if os.path.exists(tmp):
-                    os.unlink(tmp)
-        except OSError:  # a read-only cache: build privately (dlopen keeps the file alive)
-            return ctypes.CDLL(str(_build_private(main, prefix)))
+            if fresh or not path.exists():
+                _build_into_cache(main, path, prefix)
+            return ctypes.CDLL(str(path))
+        except OSError:  # a damaged entry (say, a truncated copy) is built again, once
+            if fresh:
+                break
+    return _build_private(main, prefix)  # a read-only or broken cache: a private build
+
+
+def _build_into_cache(main: Path, path: Path, prefix: str) -> None:
+    # Written to a temporary file and renamed: processes building side by side never load half
+    # a file, and the last rename wins with an equal build.
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{prefix}-", suffix=".so")
+    os.close(fd)
     try:
+        _build(main, Path(tmp))
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _build_private(main: Path, prefix: str) -> ctypes.CDLL:
+    """Build into a temporary folder, load, and delete the folder (the loaded library stays)."""
+    folder = tempfile.mkdtemp(prefix=f"fsi-{prefix}-")
+    try:
+        path = Path(folder) / f"{prefix}.so"
+        _build(main, path)
         return ctypes.CDLL(str(path))
-    except OSError:  # a damaged cache entry (say, a truncated copy): build afresh, privately
-        return ctypes.CDLL(str(_build_private(main, prefix)))
-
-
-def _build_private(main: Path, prefix: str) -> Path:
-    path = Path(tempfile.mkdtemp(prefix=f"fsi-{prefix}-")) / f"{prefix}.so"
-    _build(main, path)
-    return path
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @functools.cache

@@ -56,14 +56,18 @@ class SolidOutput:
             solid._output_fields = _Fields(solid)
         self.fields = f = solid._output_fields
         self.file = XDMFFile(solid.comm, str(path), "w")
-        self.file.write_mesh(solid.mesh.mesh)
         self.vtx = []
-        if dolfinx.common.has_adios2:
-            from dolfinx.io import VTXWriter
+        try:
+            self.file.write_mesh(solid.mesh.mesh)
+            if dolfinx.common.has_adios2:
+                from dolfinx.io import VTXWriter
 
-            p = Path(path)
-            self.vtx = [VTXWriter(solid.comm, str(p.with_name(f"{p.stem}_{func.name}.bp")), [func])
-                        for func in (f.u1, f.sigma, f.vm)]
+                p = Path(path)
+                for func in (f.u1, f.sigma, f.vm):
+                    self.vtx.append(VTXWriter(solid.comm, str(p.with_name(f"{p.stem}_{func.name}.bp")), [func]))
+        except Exception:
+            self.close()  # no file left open half-written
+            raise
 
     def write(self, t):
         self.fields.update()
