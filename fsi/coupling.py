@@ -83,7 +83,7 @@ class CoupledSolver:
         """One step. ``check(report)``, if given, runs before the new state is committed: if it
         raises, (v, X, t) stay at step n. A bad ``dt`` raises ValueError before anything moves."""
         dt = _positive("dt", dt)
-        grid, ns = self.grid, self.fluid
+        ns = self.fluid
         # Substep 1 for the markers: X^{n+1/2} = X^n + dt/2 U(v^n, X^n).
         U_n = self._bridge(self.X).interpolate(self.v)
         X_half = self.X + 0.5 * dt * U_n
@@ -94,19 +94,13 @@ class CoupledSolver:
         v_half, v_new = ns.step(self.v, f, dt)
         # Substep 2 for the markers: X^{n+1} = X^n + dt U(v^{n+1/2}, X^{n+1/2}).
         U_half = markers_half.interpolate(v_half)
-        power_fluid = float(np.sum(f * v_half))
-        speed2 = float(np.max(np.sum(v_half * v_half, axis=0)))
-        if self.comm is not None:
-            from mpi4py import MPI
-
-            power_fluid = self.comm.allreduce(power_fluid, op=MPI.SUM)
-            speed2 = self.comm.allreduce(speed2, op=MPI.MAX)
+        power_fluid, kinetic, dissipation, max_speed = ns.energetics(v_half, f)  # global, all ranks
         report = StepReport(
             power_structure=float(np.sum(F * U_half)),
-            power_fluid=power_fluid * grid.h**grid.dim,
-            dissipation=ns.dissipation_rate(v_half),
-            kinetic=ns.kinetic_energy(v_half),
-            max_speed=float(np.sqrt(speed2)),
+            power_fluid=power_fluid,
+            dissipation=dissipation,
+            kinetic=kinetic,
+            max_speed=max_speed,
             v_half=v_half,
         )
         self.X_half = X_half

@@ -556,3 +556,23 @@ def test_big_blocks_are_advised_as_huge_pages():
         elif lo <= a.ctypes.data < hi:
             fields[head.rstrip(":")] = line.split()[1:]
     assert "hg" in fields["VmFlags"] and int(fields["Anonymous"][0]) >= a.nbytes // 1024
+
+
+@pytest.mark.parametrize("dim,n", [(2, 8), (2, 10), (2, 64), (3, 12)])
+def test_energetics_equal_their_definitions(dim, n):
+    """NavierStokes.energetics (one C pass) against numpy's sums, on odd-sized lines too (n = 10,
+    12: not a multiple of the kernel's 8 lanes)."""
+    g = PeriodicGrid(n, 1.3, dim)
+    ns = NavierStokes(g, 1.7, 0.03)
+    rng = np.random.default_rng(n)
+    v, f = rng.standard_normal(g.vector_shape), rng.standard_normal(g.vector_shape)
+    v[(0,) * (dim + 1)] = 9.0  # a clear max
+    want = (float(np.sum(f * v)) * g.h**dim, ns.kinetic_energy(v), ns.dissipation_rate(v),
+            float(np.sqrt(np.max(np.sum(v * v, axis=0)))))
+    got = ns.energetics(v, f)
+    assert got == pytest.approx(want, rel=1e-13)
+    assert got[3] == want[3]  # a max is exact
+    assert ns.energetics(np.asfortranarray(v), f.astype(np.float32)) == pytest.approx(
+        ns.energetics(v, f.astype(np.float32).astype(np.float64)), rel=1e-15)
+    with pytest.raises(ValueError, match="f must have shape"):
+        ns.energetics(v, f[0])

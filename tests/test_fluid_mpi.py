@@ -69,6 +69,11 @@ def test_diagnostics_equal_serial(dim, n, scheme):
     assert _rel(dis.gather(dis.advection(rl)), ser.advection(raw)) <= 1e-12
     assert _rel(dis.gather(dis.project(rl)), ser.project(raw)) <= 1e-12
     assert _rel(dis.gather(dis.velocity_coordinates()), ser.velocity_coordinates()) == 0.0
+    # The step's fused sums: the numpy definitions, to round-off, serial and distributed alike.
+    want = (float(np.sum(f * raw)) * g.h**dim, ser.kinetic_energy(raw), ser.dissipation_rate(raw),
+            float(np.sqrt(np.max(np.sum(raw * raw, axis=0)))))
+    for got in (ser.energetics(raw, f), dis.energetics(rl, dis.local_part(f))):
+        assert got == pytest.approx(want, rel=1e-12)
 
 
 @pytest.mark.parametrize("dim,n", CASES)

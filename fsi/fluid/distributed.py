@@ -226,6 +226,17 @@ class DistributedNavierStokes(_Stepper):
         local = float(np.vdot(v, v))
         return 0.5 * self.density * self.comm.allreduce(local, op=MPI.SUM) * self.grid.h**self.grid.dim
 
+    def energetics(self, v, f):
+        """As ``NavierStokes.energetics`` over the whole grid, from this rank's slabs of v and f
+        (one ghost exchange, one allreduce of the sums, one of the max)."""
+        v, f = self._fields(v=v, f=f)
+        v, f = (self._contiguous(x) for x in (v, f))
+        pad, out, buf = self._ghosted(v), np.empty(4), np.empty((self.grid.dim + 1) * self.grid.n)
+        native.slab_library().fsi_step_sums_slab(self.grid.dim, self.grid.n, self._m0, pad.ctypes.data,
+                                                 f.ctypes.data, out.ctypes.data, buf.ctypes.data)
+        sums = np.append(self.comm.allreduce(out[:3], op=MPI.SUM), self.comm.allreduce(out[3], op=MPI.MAX))
+        return self._energetics(sums)
+
     def dissipation_rate(self, v):
         """-mu sum_x v . L_h v h^d over the whole grid (allreduce), as ``NavierStokes``'s."""
         v = self._field("v", v)

@@ -107,6 +107,31 @@ line(const int D, const int STAG, const int HAS_F, const int HAS_NB, const int H
     else                                                                                         \
         LINE(D, S, 1, 1, 1);
 
+/* R's line pointers of u and w for output line L of ``lines`` (runs along axis d-1): the
+ * neighbour lines along the leading axes are periodic, except axis 0 of a slab (ghost = 1: u
+ * and w then carry one ghost row of axis 0 on each side, read there, never wrapped). Nin is
+ * the length of one component of u and w. */
+static inline void line_rows(line_t *R, int d, long n, long L, int ghost, const double *u, const double *w,
+                             long Nin)
+{
+    long row = (d == 2) ? n : n * n; /* elements per row of axis 0 */
+    long m[2] = {L / (row / n), (d == 2) ? 0 : L % n}, step[2] = {row, n};
+    long shift[2][3] = {{0, 0, 0}, {0, 0, 0}};
+    for (int a = 0; a < d - 1; a++) {
+        int wrap_a = !(ghost && a == 0);
+        shift[a][0] = (wrap_a && m[a] == 0) ? (n - 1) * step[a] : -step[a];
+        shift[a][2] = (wrap_a && m[a] == n - 1) ? -(n - 1) * step[a] : step[a];
+    }
+    long base = (ghost ? row : 0) + L * n;
+    for (int r = 0; r < ((d == 2) ? 3 : 9); r++) { /* line code r = (o_0 + 1) + 3 (o_1 + 1) */
+        long delta = base + shift[0][r % 3] + ((d == 3) ? shift[1][r / 3] : 0);
+        for (int c = 0; c < d; c++) {
+            R->u[c][r] = u + c * Nin + delta;
+            R->w[c][r] = w + c * Nin + delta;
+        }
+    }
+}
+
 /* The driver of fsi_rhs and of the distributed fsi_rhs_slab (native_slab.c): ``lines`` grid
  * lines (runs along axis d-1) of the output. ghost = 0: the whole periodic grid, every axis
  * wrapped. ghost = 1: a slab of lines / n^(d-2) rows of axis 0, whose inputs u and w carry one
@@ -124,27 +149,10 @@ rhs_lines(int d, long n, long lines, int ghost, int staggered, double *out, long
     if (!w || c_adv == 0.0) w = u, c_adv = 0.0;
     int f_is_u = (!f || c_f == 0.0);
     if (f_is_u) c_f = 0.0;
-    int nrows = (d == 2) ? 3 : 9;
     line_t R;
     for (long L = 0; L < lines; L++) {
-        /* Element offsets of the neighbour lines along the leading axes: periodic, except
-         * axis 0 of a slab (its ghost rows are there). */
-        long m[2] = {L / (row / n), (d == 2) ? 0 : L % n}, step[2] = {row, n};
-        long shift[2][3] = {{0, 0, 0}, {0, 0, 0}};
-        for (int a = 0; a < d - 1; a++) {
-            int wrap_a = !(ghost && a == 0);
-            shift[a][0] = (wrap_a && m[a] == 0) ? (n - 1) * step[a] : -step[a];
-            shift[a][1] = 0;
-            shift[a][2] = (wrap_a && m[a] == n - 1) ? -(n - 1) * step[a] : step[a];
-        }
+        line_rows(&R, d, n, L, ghost, u, w, Nin);
         long base = base0 + L * n;
-        for (int r = 0; r < nrows; r++) { /* line code r = (o_0 + 1) + 3 (o_1 + 1) */
-            long delta = base + shift[0][r % 3] + ((d == 3) ? shift[1][r / 3] : 0);
-            for (int c = 0; c < d; c++) {
-                R.u[c][r] = u + c * Nin + delta;
-                R.w[c][r] = w + c * Nin + delta;
-            }
-        }
         for (int c = 0; c < d; c++) R.f[c] = f_is_u ? u + c * Nin + base : f + c * N + L * n;
         if (d == 2 && !staggered) {
             DISPATCH(2, 0)
@@ -173,6 +181,64 @@ CLONES void fsi_rhs(int d, long n, int staggered, double *out, long nrow, const 
              const double *f, double a_v, double c_nb, double c_f, double c_adv)
 {
     rhs_lines(d, n, (d == 2) ? n : n * n, 0, staggered, out, nrow, u, w, f, a_v, c_nb, c_f, c_adv);
+}
+
+/* The step's sums over ``lines`` grid lines of a vector field u (each component on its own
+ * grid, as L_h acts) and a force density f, into out[0..3]:
+ *   sum f . u,   sum u . u,   sum u . (nb(u) - 2 d u),   max over x of sum_i u_i^2,
+ * with nb(u)_i the sum of u_i's 2 d neighbours (so the third is h^2 sum u . L_h u). ghost as in
+ * rhs_lines (u carries ghost rows of axis 0; f does not). One pass instead of numpy's six.
+ * Each line's products go to a line buffer and are summed in 8 lanes (vectorised, a fixed
+ * order: the same sums every run); the lines' sums are added in order. */
+static inline __attribute__((always_inline)) void
+sums_lines(const int D, long n, long lines, int ghost, const double *u, const double *f, double *out,
+           double *buf)
+{
+    long row = (D == 2) ? n : n * n, N = lines * n, Nin = N + (ghost ? 2 * row : 0);
+    double total[3] = {0.0, 0.0, 0.0}, big = 0.0;
+    line_t R;
+    double *lap = buf, *prod = buf + D * n;
+    for (long L = 0; L < lines; L++) {
+        line_rows(&R, D, n, L, ghost, u, u, Nin);
+        line(D, 0, 0, 1, 0, lap, n, n, &R, -2.0 * D, 1.0, 0.0, 0.0); /* nb(u) - 2 D u */
+        const double *uc[MAXD], *fc[MAXD];
+        for (int c = 0; c < D; c++) uc[c] = R.u[c][ROW(D, -1, -1)], fc[c] = f + c * N + L * n;
+        double lane[4][8] = {{0.0}};
+        for (int q = 0; q < 3; q++) {
+            for (long k = 0; k < n; k++) {
+                double t = 0.0;
+                _Pragma("GCC unroll 3") for (int c = 0; c < D; c++)
+                    t += (q == 0 ? fc[c][k] : q == 1 ? uc[c][k] : lap[c * n + k]) * uc[c][k];
+                prod[k] = t;
+            }
+            long k = 0;
+            for (; k + 8 <= n; k += 8)
+                for (int j = 0; j < 8; j++) {
+                    lane[q][j] += prod[k + j];
+                    if (q == 1) lane[3][j] = prod[k + j] > lane[3][j] ? prod[k + j] : lane[3][j];
+                }
+            for (; k < n; k++) {
+                lane[q][0] += prod[k];
+                if (q == 1) lane[3][0] = prod[k] > lane[3][0] ? prod[k] : lane[3][0];
+            }
+        }
+        for (int q = 0; q < 3; q++) {
+            double t = 0.0;
+            for (int j = 0; j < 8; j++) t += lane[q][j];
+            total[q] += t;
+        }
+        for (int j = 0; j < 8; j++) big = lane[3][j] > big ? lane[3][j] : big;
+    }
+    out[0] = total[0], out[1] = total[1], out[2] = total[2], out[3] = big;
+}
+
+/* sums_lines on the whole periodic grid; buf holds (d + 1) n doubles. */
+CLONES void fsi_step_sums(int d, long n, const double *u, const double *f, double *out, double *buf)
+{
+    if (d == 2)
+        sums_lines(2, n, n, 0, u, f, out, buf);
+    else
+        sums_lines(3, n, n * n, 0, u, f, out, buf);
 }
 
 /* The Fourier-space solve works on a box of the spectral grid (the whole of it in serial, a

@@ -109,6 +109,8 @@ def library() -> ctypes.CDLL:
     lib.fsi_rhs.argtypes = [_c.c_int, _c.c_long, _c.c_int, _ptr, _c.c_long, _ptr, _ptr, _ptr,
                             _c.c_double, _c.c_double, _c.c_double, _c.c_double]
     lib.fsi_rhs.restype = None
+    lib.fsi_step_sums.argtypes = [_c.c_int, _c.c_long, _ptr, _ptr, _ptr, _ptr]
+    lib.fsi_step_sums.restype = None
     lib.fsi_solve_factors.argtypes = [_c.c_int, _ptr, _ptr, _ptr, _ptr, _c.c_double, _c.c_double, _ptr]
     lib.fsi_solve_factors.restype = None
     lib.fsi_solve_project.argtypes = [_c.c_int, _ptr, _ptr, _ptr, _ptr, _ptr, _ptr]
@@ -124,6 +126,8 @@ def slab_library() -> ctypes.CDLL:
     lib.fsi_rhs_slab.argtypes = [_c.c_int, _c.c_long, _c.c_long, _c.c_int, _ptr, _ptr, _ptr, _ptr,
                                  _c.c_double, _c.c_double, _c.c_double, _c.c_double]
     lib.fsi_rhs_slab.restype = None
+    lib.fsi_step_sums_slab.argtypes = [_c.c_int, _c.c_long, _c.c_long, _ptr, _ptr, _ptr, _ptr]
+    lib.fsi_step_sums_slab.restype = None
     return lib
 
 

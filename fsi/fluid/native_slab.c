@@ -1,7 +1,8 @@
 /* fsi.fluid native kernels on one rank's slab of a distributed grid (fsi/fluid/distributed.py).
  *
- *   fsi_rhs_slab   fsi_rhs on rows [r0, r0 + m0) of axis 0, from inputs carrying one ghost
- *                  row on each side of axis 0 (no wrap along axis 0)
+ *   fsi_rhs_slab        fsi_rhs on rows [r0, r0 + m0) of axis 0, from inputs carrying one
+ *                       ghost row on each side of axis 0 (no wrap along axis 0)
+ *   fsi_step_sums_slab  fsi_step_sums on the slab's own rows (u ghosted the same way)
  *
  * The solve is native.c's fsi_solve_factors / fsi_solve_project on the rank's spectral box.
  * The stencil body is native.c's own (included, not copied): the same expressions, evaluated in
@@ -18,4 +19,14 @@ CLONES void fsi_rhs_slab(int d, long n, long m0, int staggered, double *out, con
                          double c_adv)
 {
     rhs_lines(d, n, m0 * ((d == 2) ? 1 : n), 1, staggered, out, n, u, w, f, a_v, c_nb, c_f, c_adv);
+}
+
+/* fsi_step_sums on the slab: u (d, m0 + 2, n[, n]) ghosted as above, f (d, m0, n[, n]); the
+ * rank's partial sums (and max), to be reduced over the ranks. buf holds (d + 1) n doubles. */
+CLONES void fsi_step_sums_slab(int d, long n, long m0, const double *u, const double *f, double *out, double *buf)
+{
+    if (d == 2)
+        sums_lines(2, n, m0, 1, u, f, out, buf);
+    else
+        sums_lines(3, n, m0 * n, 1, u, f, out, buf);
 }

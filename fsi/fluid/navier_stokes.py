@@ -93,6 +93,17 @@ class _Stepper:
         self.ops = SCHEMES[scheme](grid)
         self.scheme = self.ops.scheme
 
+    def _energetics(self, sums):
+        """energetics' four values from the kernel's sums (f.v, v.v, h^2 v.L_h v, max |v|^2)."""
+        g = self.grid
+        hd = g.h**g.dim
+        return (float(sums[0]) * hd, 0.5 * self.density * float(sums[1]) * hd,
+                -self.viscosity * float(sums[2]) * hd / g.h**2, math.sqrt(float(sums[3])))
+
+    @staticmethod
+    def _contiguous(x):
+        return x if x.dtype == np.float64 and x.flags.c_contiguous else np.ascontiguousarray(x, dtype=np.float64)
+
 
 class NavierStokes(_Stepper):
     """Incompressible Navier-Stokes, constant density and viscosity, periodic box.
@@ -135,6 +146,8 @@ class NavierStokes(_Stepper):
         self._box = native.spectral_box(self._sym, [slice(0, n)] * (grid.dim - 1) + [slice(0, n // 2 + 1)])
         self._solve = self._box.step_solver(self._fft.spectral, self.nu, 1.0 / self._fft.size)
         self._p_half = self._v_half.ctypes.data
+        self._step_sums = functools.partial(lib.fsi_step_sums, grid.dim, grid.n)
+        self._sums, self._sums_buf = np.empty(4), np.empty((grid.dim + 1) * grid.n)
 
     @property
     def fft(self):
@@ -211,6 +224,18 @@ class NavierStokes(_Stepper):
         """rho/2 sum_x |v|^2 h^d (each component summed over its own points)."""
         v = self._field("v", v)
         return 0.5 * self.density * float(np.vdot(v, v)) * self.grid.h**self.grid.dim
+
+    def energetics(self, v, f):
+        """(power, kinetic energy, dissipation rate, max speed) of a velocity v and a force
+        density f in one C pass: sum_x f . v h^d (the rate of work of f on v), rho/2 sum_x |v|^2
+        h^d, -mu sum_x v . L_h v h^d (as :meth:`kinetic_energy`, :meth:`dissipation_rate`, to
+        round-off: another summation order) and max_x |v|. The coupled loop's per-step sums:
+        at 2D n = 256 0.17 ms against 0.64 for the four numpy ones."""
+        v = self._contiguous(self._field("v", v, finite=False))
+        f = self._contiguous(self._field("f", f, finite=False))
+        out = self._sums
+        self._step_sums(v.ctypes.data, f.ctypes.data, out.ctypes.data, self._sums_buf.ctypes.data)
+        return self._energetics(out)
 
     def dissipation_rate(self, v):
         """-mu sum_x v . L_h v h^d (>= 0): the scheme's viscous power (L_h per component).
