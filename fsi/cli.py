@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import fsi
+from fsi import petsc_options
 from fsi.errors import FsiError
 
 
@@ -203,25 +204,13 @@ def _error_agreement():
 
 def _petsc_options(extra, parser):
     """The solid's PETSc options among the arguments argparse does not know (``-solid_snes_monitor``,
-    ``-solid_pc_type lu``: a key, and a value unless the next token is another key) into PETSc's
-    options database; anything else is refused as argparse would. A value with spaces is not
-    supported (PETSC_OPTIONS would split it)."""
-    def is_key(token):  # "-x...", not a negative number
-        try:
-            float(token)
-            return False
-        except ValueError:
-            return token.startswith("-")
-
-    options, i = [], 0
-    while i < len(extra):
-        key = extra[i]
-        if not (key.startswith("-solid_") and len(key) > len("-solid_") and "=" not in key):
-            parser.error(f"unrecognized arguments: {' '.join(extra[i:])} (PETSc options of the solid "
-                         f"start with -solid_ and take their value as the next word, e.g. -solid_pc_type lu)")
-        value = extra[i + 1] if i + 1 < len(extra) and not is_key(extra[i + 1]) else None
-        options.append((key[1:], value))
-        i += 1 if value is None else 2
+    ``-solid_pc_type lu``; the rule is fsi.petsc_options.split's) into PETSc's options database;
+    anything else is refused as argparse would. A value with spaces is not supported
+    (PETSC_OPTIONS would split it)."""
+    options, rest = petsc_options.split(extra, "solid_")
+    if rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)} (PETSc options of the solid "
+                     f"start with -solid_ and take their value as the next word, e.g. -solid_pc_type lu)")
     if options:
         # Also in PETSC_OPTIONS, which the cases of `fsi study` (subprocesses) read at start-up.
         given = " ".join(f"-{k}" + ("" if v is None else f" {v}") for k, v in options)

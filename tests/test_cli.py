@@ -82,3 +82,15 @@ def test_study_quick_draws_both_figures(tmp_path):
     (tmp_path / "fig1_snapshots.png").unlink()
     assert fsi_cli("plot", str(tmp_path)).returncode == 0
     assert (tmp_path / "fig1_snapshots.png").exists()
+
+
+def test_petsc_option_words_split_by_one_rule():
+    """The CLI and the solid read PETSc options from command-line words alike (fsi.petsc_options)."""
+    from fsi import petsc_options
+
+    words = ["-solid_pc_type", "lu", "-solid_snes_monitor", "-solid_damping", "-0.5", "case.toml",
+             "--bogus", "-solid_x=1", "-other_y", "2", "-solid_last"]
+    pairs, rest = petsc_options.split(words, "solid_")
+    assert pairs == [("solid_pc_type", "lu"), ("solid_snes_monitor", None), ("solid_damping", "-0.5"),
+                     ("solid_last", None)]
+    assert rest == ["case.toml", "--bogus", "-solid_x=1", "-other_y", "2"]

@@ -30,6 +30,7 @@ from dolfinx.mesh import exterior_facet_indices
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from fsi import petsc_options
 from fsi.errors import ConfigError, SolidSolveError
 from fsi.solid import compat
 from fsi.solid.materials import Material
@@ -785,11 +786,10 @@ def _insert_command_line_options(prefix):
     petsc4py reads the command line only if initialised with it before dolfinx
     imports PETSc; this makes ``-solid_snes_monitor`` work regardless.
     """
-    opts, argv = PETSc.Options(), sys.argv[1:]
-    for i, tok in enumerate(argv):
-        if tok.startswith("-" + prefix) and not opts.hasName(tok[1:]):
-            val = argv[i + 1] if i + 1 < len(argv) and not argv[i + 1].startswith("-") else None
-            opts.setValue(tok[1:], val if val is not None else "")
+    opts = PETSc.Options()
+    for key, value in petsc_options.split(sys.argv[1:], prefix)[0]:
+        if not opts.hasName(key):
+            opts.setValue(key, "" if value is None else value)
 
 
 def _geometric_order(x):

@@ -1,0 +1,29 @@
+"""PETSc options of a prefix among command-line words: one rule for the CLI and the solid."""
+
+from __future__ import annotations
+
+
+def _is_option(word: str) -> bool:
+    # "-x...", not a negative number (which is a value)
+    try:
+        float(word)
+        return False
+    except ValueError:
+        return word.startswith("-")
+
+
+def split(words, prefix: str) -> tuple[list[tuple[str, str | None]], list[str]]:
+    """([(key, value or None)], the other words): each ``-<prefix>key`` (no "=") takes the next
+    word as its value unless that word is an option itself; keys are returned without the dash."""
+    words = list(words)
+    pairs, rest, i = [], [], 0
+    while i < len(words):
+        word = words[i]
+        if word.startswith("-" + prefix) and len(word) > len(prefix) + 1 and "=" not in word:
+            value = words[i + 1] if i + 1 < len(words) and not _is_option(words[i + 1]) else None
+            pairs.append((word[1:], value))
+            i += 1 if value is None else 2
+        else:
+            rest.append(word)
+            i += 1
+    return pairs, rest
