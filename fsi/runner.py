@@ -228,6 +228,8 @@ class Run:
                                   f"equilibrium: {e}; try a smaller solid.compression or a finer mesh") from e
         self.E0 = self.structure.energy()
         self.A0 = enclosed_area(X0, self.centre) if fl.dim == 2 else math.nan
+        if self.rank == 0 and case.output.fields:  # also on a resume ([output] may change)
+            self.fields_dir.mkdir(exist_ok=True)
         if resume:
             self._resume(*resumed)
         else:
@@ -237,8 +239,6 @@ class Run:
     def _start(self, X0):
         if self.rank == 0:
             self.series = SeriesWriter(self.out / "series.csv", COLUMNS)
-            if self.case.output.fields:
-                self.fields_dir.mkdir(exist_ok=True)
         first = self._row(0, 0.0, X0, self.E0, 0.0, 0.0, self.structure.newton_iterations, 0.0, 0.0, 0.0)
         self._write_row(first)
         snaps = [t for t in self.case.output.snapshot_times if t <= 0]
@@ -267,8 +267,6 @@ class Run:
         self.dissipated, self.rows, self.snapshots = float(st["dissipated"]), int(st["rows"]), int(st["snapshots"])
         self.E0, self.A0 = float(st["E0"]), float(st["A0"])
         if self.rank == 0:
-            if self.case.output.fields:  # [output] may change on resume
-                self.fields_dir.mkdir(exist_ok=True)
             checkpoint.truncate_series(self.out / "series.csv", self.rows)
             self.series = SeriesWriter(self.out / "series.csv", COLUMNS, append=True)
             if self.pvd.path.exists():

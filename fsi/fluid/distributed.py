@@ -19,9 +19,10 @@ Per substep:
 - the inverse FFT back to the slab.
 
 The only collectives the step adds to mpi4py-fft's are two small allreduces (the input checks:
-shapes and dtypes, then finiteness, so that bad input raises on every rank, never on one). Diagnostics: ``kinetic_energy`` and
-``dissipation_rate`` are global (allreduce); ``divergence``, ``vorticity``, ``advection`` and
-``project`` act on the local slab (the first three with one ghost exchange).
+shapes and dtypes, then finiteness, so that bad input raises on every rank, never on one).
+Diagnostics: ``kinetic_energy``, ``dissipation_rate`` and ``energetics`` are global (allreduce);
+``divergence``, ``vorticity``, ``advection`` and ``project`` act on the local slab (the first
+three with one ghost exchange).
 
 Slabs may be uneven (mpi4py-fft's split: the first n mod P ranks own one row more); every
 rank must own at least one row of axis 0 and one index of the distributed spectral axis, so
@@ -230,7 +231,7 @@ class DistributedNavierStokes(_Stepper):
         """As ``NavierStokes.energetics`` over the whole grid, from this rank's slabs of v and f
         (one ghost exchange, one allreduce of the sums, one of the max)."""
         v, f = self._fields(v=v, f=f)
-        v, f = (self._contiguous(x) for x in (v, f))
+        v, f = (np.ascontiguousarray(x, dtype=np.float64) for x in (v, f))
         pad, out, buf = self._ghosted(v), np.empty(4), np.empty((self.grid.dim + 1) * self.grid.n)
         native.slab_library().fsi_step_sums_slab(self.grid.dim, self.grid.n, self._m0, pad.ctypes.data,
                                                  f.ctypes.data, out.ctypes.data, buf.ctypes.data)

@@ -148,9 +148,8 @@ class VectorFFT:
     def empty_physical(self, count: int | None = None):
         """A new array the backward plan can write into (same shape and SIMD alignment); with
         ``count``, a list of that many, in one block (see :func:`empty_block`)."""
-        if count is None:
-            return pyfftw.empty_aligned(self.shape, dtype=np.float64)
-        return empty_block([self.shape] * count)
+        arrays = empty_block([self.shape] * (1 if count is None else count))
+        return arrays[0] if count is None else arrays
 
     def forward(self) -> np.ndarray:
         """``spectral`` <- unnormalised DFT of ``physical``; returns ``spectral``."""

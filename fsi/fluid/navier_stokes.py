@@ -100,10 +100,6 @@ class _Stepper:
         return (float(sums[0]) * hd, 0.5 * self.density * float(sums[1]) * hd,
                 -self.viscosity * float(sums[2]) * hd / g.h**2, math.sqrt(float(sums[3])))
 
-    @staticmethod
-    def _contiguous(x):
-        return x if x.dtype == np.float64 and x.flags.c_contiguous else np.ascontiguousarray(x, dtype=np.float64)
-
 
 class NavierStokes(_Stepper):
     """Incompressible Navier-Stokes, constant density and viscosity, periodic box.
@@ -231,8 +227,8 @@ class NavierStokes(_Stepper):
         h^d, -mu sum_x v . L_h v h^d (as :meth:`kinetic_energy`, :meth:`dissipation_rate`, to
         round-off: another summation order) and max_x |v|. The coupled loop's per-step sums:
         at 2D n = 256 0.17 ms against 0.64 for the four numpy ones."""
-        v = self._contiguous(self._field("v", v, finite=False))
-        f = self._contiguous(self._field("f", f, finite=False))
+        v = np.ascontiguousarray(self._field("v", v, finite=False), dtype=np.float64)
+        f = np.ascontiguousarray(self._field("f", f, finite=False), dtype=np.float64)
         out = self._sums
         self._step_sums(v.ctypes.data, f.ctypes.data, out.ctypes.data, self._sums_buf.ctypes.data)
         return self._energetics(out)

@@ -45,6 +45,14 @@ def ufl_block(sigma3):
     return ufl.as_matrix([[sigma3[0, 0], sigma3[0, 1]], [sigma3[1, 0], sigma3[1, 1]]])
 
 
+def _fields(solid):
+    """The solid's output fields, built once a solid (spaces, JIT-compiled expressions) and
+    shared by the field files and the plot data."""
+    if getattr(solid, "_output_fields", None) is None:
+        solid._output_fields = _Fields(solid)
+    return solid._output_fields
+
+
 class SolidOutput:
     """An XDMF file opened once; ``write(t)`` appends the solid's fields at time t. Where
     dolfinx has ADIOS2 (Debian 13's does, Debian 12's does not) each field also goes to a VTX
@@ -52,9 +60,7 @@ class SolidOutput:
 
     def __init__(self, solid, path):
         self.solid = solid
-        if getattr(solid, "_output_fields", None) is None:  # built once a solid (JIT, spaces)
-            solid._output_fields = _Fields(solid)
-        self.fields = f = solid._output_fields
+        self.fields = f = _fields(solid)
         self.file = XDMFFile(solid.comm, str(path), "w")
         self.vtx = []
         try:
@@ -94,9 +100,7 @@ def plot_data(solid):
     (None elsewhere). Vertices are numbered by the mesh's input (gmsh) node index."""
     if solid.dim != 2:
         raise ValueError("plot_data is for 2D solids")
-    if getattr(solid, "_plot_fields", None) is None:
-        solid._plot_fields = _Fields(solid)
-    f = solid._plot_fields
+    f = _fields(solid)
     f.update()
     msh = solid.mesh.mesh
     n_cells = msh.topology.index_map(2).size_local
