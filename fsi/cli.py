@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 from pathlib import Path
 
@@ -56,7 +55,7 @@ def cmd_study(args):
         return _compare_schemes(args)
     cases = collagen.cases(quick=args.quick, overrides=args.set)  # validated before any run
     out = Path(args.output)
-    summaries = batch.run_cases(cases, out, jobs=args.jobs)
+    summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options)
     labels = {s.case: f"{s.case} ({s.molar:.2f} M)" for s in collagen.TABLE1}
     table = batch.summary_table(summaries, labels)
     print(table)
@@ -73,7 +72,7 @@ def _compare_schemes(args):
 
     sets = collagen.scheme_cases(quick=args.quick, overrides=args.set)  # all validated before any run
     out = Path(args.output)
-    summaries = batch.run_case_sets(sets, out, jobs=args.jobs)
+    summaries = batch.run_case_sets(sets, out, jobs=args.jobs, extra_args=args.solid_options)
     labels = {s.case: f"{s.case} ({s.molar:.2f} M)" for s in collagen.TABLE1}
     tables = []
     for scheme, kernel in collagen.SCHEMES.items():
@@ -128,8 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override a case value (repeatable), e.g. --set fluid.n=64")
 
     r = sub.add_parser("run", help="run one case file",
-                       epilog="PETSc options of the solid's Newton solver may follow, e.g. -solid_snes_monitor "
-                              "(fsi study passes them to its cases too)")
+                       epilog="PETSc options of the solid's Newton solver may stand anywhere on the line, e.g. "
+                              "-solid_pc_type lu or -solid_snes_monitor (fsi study passes them to its cases "
+                              "too); an option's value is the next word unless that is an option itself, so "
+                              "put a flag after the case file, not right before it")
     r.add_argument("case", help="a TOML case file")
     where = r.add_mutually_exclusive_group(required=True)
     where.add_argument("-o", "--output", help="output directory")
@@ -202,29 +203,29 @@ def _error_agreement():
     return agree
 
 
-def _petsc_options(extra, parser):
-    """The solid's PETSc options among the arguments argparse does not know (``-solid_snes_monitor``,
-    ``-solid_pc_type lu``; the rule is fsi.petsc_options.split's) into PETSc's options database;
-    anything else is refused as argparse would. A value with spaces is not supported
-    (PETSC_OPTIONS would split it)."""
-    options, rest = petsc_options.split(extra, "solid_")
-    if rest:
-        parser.error(f"unrecognized arguments: {' '.join(rest)} (PETSc options of the solid "
-                     f"start with -solid_ and take their value as the next word, e.g. -solid_pc_type lu)")
+def _petsc_options(words):
+    """The solid's PETSc options among the command-line ``words``, wherever they stand
+    (``-solid_snes_monitor``, ``-solid_pc_type lu``; the rule is fsi.petsc_options.split's), set in
+    PETSc's options database; returns (the option words as given, the other words). ``fsi study``
+    hands the option words on to its cases' command lines, so a value keeps its spaces."""
+    options, rest = petsc_options.split(words, "solid_")
+    given = [w for key, value in options for w in [f"-{key}"] + ([] if value is None else [value])]
     if options:
-        # Also in PETSC_OPTIONS, which the cases of `fsi study` (subprocesses) read at start-up.
-        given = " ".join(f"-{k}" + ("" if v is None else f" {v}") for k, v in options)
-        os.environ["PETSC_OPTIONS"] = f"{os.environ.get('PETSC_OPTIONS', '')} {given}".strip()
         from petsc4py import PETSc
 
         for key, value in options:
             PETSc.Options().setValue(key, "" if value is None else value)
+    return given, rest
 
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
-    _petsc_options(extra, parser)
+    solid_options, words = _petsc_options(sys.argv[1:] if argv is None else argv)
+    args, extra = parser.parse_known_args(words)
+    if extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)} (PETSc options of the solid "
+                     f"start with -solid_ and take their value as the next word, e.g. -solid_pc_type lu)")
+    args.solid_options = solid_options
     if args.command is None:
         parser.print_help()
         return 0

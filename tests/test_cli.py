@@ -57,6 +57,10 @@ def test_solid_petsc_options_pass_through(tmp_path):
     out = fsi_cli(*base, "-solid_snes_monitor", "-solid_snes_max_it", "30")
     assert out.returncode == 0, out.stderr
     assert "SNES Function norm" in out.stdout + out.stderr
+    # Anywhere on the line: before the case file too (argparse once took "lu" for the case).
+    before = fsi_cli("run", "-solid_snes_monitor", "-solid_snes_max_it", "30", *base[1:])
+    assert before.returncode == 0, before.stderr
+    assert "SNES Function norm" in before.stdout + before.stderr
     for extra in (["--bogus"], ["-solid_snes_monitor", "--bogus"], ["-solid_pc_type=lu"]):
         bad = fsi_cli(*base, *extra)
         assert bad.returncode == 2 and f"unrecognized arguments: {extra[-1]}" in bad.stderr, extra
@@ -72,8 +76,13 @@ def test_bad_case_fails_before_running(tmp_path):
 
 
 def test_study_quick_draws_both_figures(tmp_path):
-    out = fsi_cli("study", "collagen", "--quick", "-o", str(tmp_path), "--set", "fluid.n=32")
+    # The solid's PETSc options reach every case, a value with a space intact (a monitor file).
+    monitor = tmp_path / "a folder" / "monitor.txt"
+    monitor.parent.mkdir()
+    out = fsi_cli("study", "collagen", "--quick", "-o", str(tmp_path), "--set", "fluid.n=32",
+                  "-solid_snes_monitor", f"ascii:{monitor}")
     assert out.returncode == 0, out.stdout + out.stderr
+    assert "SNES Function norm" in monitor.read_text()
     assert "E/E0 0.28ms" in out.stdout and "V (1.00 M)" in out.stdout
     # 0.3 ms holds under two oscillation periods: the table says so instead of printing nan.
     assert "nan" not in out.stdout and "under two periods" in out.stdout, out.stdout

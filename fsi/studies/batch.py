@@ -39,15 +39,18 @@ def _last_line(path: Path) -> str:
         return ""
 
 
-def run_cases(cases: list[cfg.Case], outdir, jobs: int = 2, poll: float = 2.0, echo=print) -> list[dict]:
+def run_cases(cases: list[cfg.Case], outdir, jobs: int = 2, poll: float = 2.0, echo=print,
+              extra_args=()) -> list[dict]:
     """Run ``cases``, each in ``outdir/<case name>``; their summaries, in the cases' order."""
-    return run_case_sets({"": cases}, outdir, jobs, poll, echo)[""]
+    return run_case_sets({"": cases}, outdir, jobs, poll, echo, extra_args)[""]
 
 
 def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: float = 2.0,
-                  echo=print) -> dict[str, list[dict]]:
+                  echo=print, extra_args=()) -> dict[str, list[dict]]:
     """Run several sets of cases side by side, set ``key``'s in ``outdir/key/<case name>`` (``""``:
-    straight in ``outdir``), up to ``jobs`` at once over all sets; the summaries per set."""
+    straight in ``outdir``), up to ``jobs`` at once over all sets; the summaries per set.
+    ``extra_args`` (command-line words, e.g. the solid's PETSc options) end each case's
+    ``fsi run`` command line."""
     from fsi.runner import time_step
 
     out = Path(outdir)
@@ -67,7 +70,8 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
             d.mkdir(parents=True, exist_ok=True)
             (d / "case.toml").write_text(cfg.dumps(case))
             logf = open(d / "run.log", "w")
-            p = subprocess.Popen([sys.executable, "-m", "fsi", "run", str(d / "case.toml"), "-o", str(d)],
+            p = subprocess.Popen([sys.executable, "-m", "fsi", "run", str(d / "case.toml"), "-o", str(d),
+                                  *extra_args],
                                  stdout=logf, stderr=subprocess.STDOUT, env=env)
             running[name] = (p, logf)
         for name, (p, logf) in list(running.items()):
