@@ -78,3 +78,19 @@ def test_first_moment_kernel_interpolates_linear_field():
     U = DistributedMarkers(fluid, X, kernel="peskin4").interpolate(v)
     exact = np.column_stack([X[:, 0] + 2 * X[:, 1], 3 * X[:, 1] - X[:, 0]])
     assert np.max(np.abs(U - exact)) <= 1e-12
+
+
+def test_bad_input_on_one_rank_raises_on_every_rank():
+    """interpolate is collective: a bad ``out`` on one rank only must not leave the others
+    waiting in the Allreduce; every rank raises, the bad one naming the parameter."""
+    g, fluid, X, v, _ = _setup(2, 16)
+    dis = DistributedMarkers(fluid, X)
+    vl = fluid.local_part(v)
+    bad = COMM.rank == COMM.size - 1
+    out = np.empty((dis.M, 3)) if bad else np.empty((dis.M, 2))
+    with pytest.raises(ValueError) as err:
+        dis.interpolate(vl, out=out)
+    assert ("out must be" in str(err.value)) if bad else ("other rank" in str(err.value))
+    # and the bridge still works afterwards, on every rank alike
+    U = dis.interpolate(vl)
+    assert all(np.array_equal(U, u) for u in COMM.allgather(U))

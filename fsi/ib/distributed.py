@@ -102,11 +102,27 @@ class DistributedMarkers(_Bridge):
     # --- the bridge ----------------------------------------------------------------------
     def interpolate(self, v_local, out=None) -> np.ndarray:
         """U (M, dim) from this rank's slab of v: local partial sums, one Allreduce (collective).
-        The same U on every rank."""
-        v = _check_array("velocity v (local slab)", v_local, self.local_vector_shape)
-        part = self._interpolate_into(v, np.empty((self.M, self._grid.dim)))
-        out = self._check_out("out", out, part.shape)
-        self._comm.Allreduce(part, out, op=MPI.SUM)
+        The same U on every rank. Bad input on any rank raises on every rank (that rank names
+        it), after the Allreduce: raising before it would leave the other ranks waiting there."""
+        shape = (self.M, self._grid.dim)
+        error = None
+        try:
+            v = _check_array("velocity v (local slab)", v_local, self.local_vector_shape)
+            out = self._check_out("out", out, shape)
+        except ValueError as e:
+            error = e
+        # The partial sums and, last, this rank's error flag: one reduction carries both.
+        part = np.zeros(self.M * self._grid.dim + 1)
+        if error is None:
+            self._interpolate_into(v, part[:-1].reshape(shape))
+        else:
+            part[-1] = 1.0
+        self._comm.Allreduce(MPI.IN_PLACE, part, op=MPI.SUM)
+        if error is not None:
+            raise error
+        if part[-1]:
+            raise ValueError(f"interpolate: the input on {int(part[-1])} other rank(s) was bad (see their error)")
+        out[...] = part[:-1].reshape(shape)
         return out
 
     def spread(self, F, out=None) -> np.ndarray:
