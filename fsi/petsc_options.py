@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 
+def _is_value(word: str) -> bool:
+    # Not "-x..." (a negative number is a value), and not a case file: no PETSc option takes a
+    # TOML file, so a flag right before the case file (-solid_snes_monitor case.toml) stays a flag.
+    return not _is_option(word) and not word.endswith(".toml")
+
+
 def _is_option(word: str) -> bool:
     # "-x...", not a negative number (which is a value)
     try:
@@ -14,13 +20,14 @@ def _is_option(word: str) -> bool:
 
 def split(words, prefix: str) -> tuple[list[tuple[str, str | None]], list[str]]:
     """([(key, value or None)], the other words): each ``-<prefix>key`` (no "=") takes the next
-    word as its value unless that word is an option itself; keys are returned without the dash."""
+    word as its value unless that word is an option itself or ends in ``.toml`` (a case file);
+    keys are returned without the dash."""
     words = list(words)
     pairs, rest, i = [], [], 0
     while i < len(words):
         word = words[i]
         if word.startswith("-" + prefix) and len(word) > len(prefix) + 1 and "=" not in word:
-            value = words[i + 1] if i + 1 < len(words) and not _is_option(words[i + 1]) else None
+            value = words[i + 1] if i + 1 < len(words) and _is_value(words[i + 1]) else None
             pairs.append((word[1:], value))
             i += 1 if value is None else 2
         else:

@@ -58,7 +58,8 @@ def test_solid_petsc_options_pass_through(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "SNES Function norm" in out.stdout + out.stderr
     # Anywhere on the line: before the case file too (argparse once took "lu" for the case).
-    before = fsi_cli("run", "-solid_snes_monitor", "-solid_snes_max_it", "30", *base[1:])
+    # A flag right before the case file stays a flag (a .toml word is never an option's value).
+    before = fsi_cli("run", "-solid_snes_max_it", "30", "-solid_snes_monitor", *base[1:])
     assert before.returncode == 0, before.stderr
     assert "SNES Function norm" in before.stdout + before.stderr
     for extra in (["--bogus"], ["-solid_snes_monitor", "--bogus"], ["-solid_pc_type=lu"]):
@@ -98,8 +99,8 @@ def test_petsc_option_words_split_by_one_rule():
     from fsi import petsc_options
 
     words = ["-solid_pc_type", "lu", "-solid_snes_monitor", "-solid_damping", "-0.5", "case.toml",
-             "--bogus", "-solid_x=1", "-other_y", "2", "-solid_last"]
+             "--bogus", "-solid_x=1", "-other_y", "2", "-solid_flag", "my.toml", "-solid_last"]
     pairs, rest = petsc_options.split(words, "solid_")
     assert pairs == [("solid_pc_type", "lu"), ("solid_snes_monitor", None), ("solid_damping", "-0.5"),
-                     ("solid_last", None)]
-    assert rest == ["case.toml", "--bogus", "-solid_x=1", "-other_y", "2"]
+                     ("solid_flag", None), ("solid_last", None)]
+    assert rest == ["case.toml", "--bogus", "-solid_x=1", "-other_y", "2", "my.toml"]
