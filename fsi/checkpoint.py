@@ -66,6 +66,9 @@ def truncate_series(path, rows: int):
     with open(path, "rb") as fh:
         lines = fh.read().split(b"\n")
     whole = lines[:-1]  # the text after the last newline is a torn line (or empty)
+    if len(whole) < rows + 1:  # a header and the rows the checkpoint counts
+        raise FsiError(f"{path} has {max(len(whole) - 1, 0)} whole data rows, fewer than the {rows} its "
+                       f"checkpoint counts: they are not of one run; start the case afresh (fsi run -o)")
     keep = whole[: rows + 1]
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_bytes(b"\n".join(keep) + b"\n")

@@ -94,6 +94,8 @@ def cmd_plot(args):
     from fsi.studies.collagen import SCHEMES
 
     d = Path(args.directory)
+    if not d.is_dir():
+        raise FsiError(f"fsi plot {d}: no such folder (give the -o folder of an fsi study)")
     if any((d / scheme).is_dir() for scheme in SCHEMES):  # a --compare-schemes study
         for scheme in SCHEMES:
             if (d / scheme).is_dir():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import os
 import tomllib
 import typing
 from dataclasses import dataclass, field, fields
@@ -153,6 +154,8 @@ class SolidConfig(_Section):
                '"disk", "ball", "cylinder" or "mesh" is allowed')
         _check(self.shape != "mesh" or self.mesh_file, s, "mesh_file", self.mesh_file,
                'a mesh file path is required when shape = "mesh"')
+        _check(self.shape != "mesh" or os.path.isfile(self.mesh_file), s, "mesh_file", self.mesh_file,
+               "an existing file is required (a relative path is from the current folder)")
         _check(len(self.centre) in (2, 3), s, "centre", self.centre, "2 or 3 coordinates are required")
         _check(self.radius > 0, s, "radius", self.radius, "a positive radius (cm) is required")
         _check(self.material in MATERIALS, s, "material", self.material, f"one of {MATERIALS} is allowed")
@@ -253,7 +256,9 @@ class Case:
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def __post_init__(self):
-        _check(isinstance(self.name, str) and self.name, "", "name", self.name, "a non-empty string is required")
+        _check(isinstance(self.name, str) and self.name and self.name.isprintable() and "/" not in self.name
+               and self.name not in (".", ".."), "", "name", self.name,
+               "a non-empty printable string without '/' is required (it names the case's folder in a study)")
         self._check_geometry()
 
     def _check_geometry(self):
@@ -370,8 +375,9 @@ def _toml_value(v):
         return "true" if v else "false"
     if isinstance(v, (int, float)):
         return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, str):  # a TOML basic string: backslash, quote and control characters escaped
+        return '"' + "".join("\\\\" if c == "\\" else '\\"' if c == '"' else
+                             f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c for c in v) + '"'
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     raise TypeError(type(v))

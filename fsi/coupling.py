@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fsi.errors import InstabilityError
 from fsi.fluid.fft import empty_block
-from fsi.fluid.navier_stokes import _positive
+from fsi.fluid.navier_stokes import NonFiniteInput, _positive
 from fsi.ib import Markers, sampling
 
 
@@ -91,7 +92,11 @@ class CoupledSolver:
         F = self.structure.forces(X_half)
         markers_half = self._bridge(X_half)
         f = markers_half.spread(F, out=self._f)  # = -sum_a F_a delta_h(x - X_a)
-        v_half, v_new = ns.step(self.v, f, dt)
+        try:
+            v_half, v_new = ns.step(self.v, f, dt)
+        except NonFiniteInput as e:  # v is finite (the run's checks): the forces overflowed
+            raise InstabilityError(f"the force density spread from the boundary forces is not finite "
+                                   f"(max |F| = {np.max(np.abs(F)):.3e}; the fluid says: {e})") from e
         # Substep 2 for the markers: X^{n+1} = X^n + dt U(v^{n+1/2}, X^{n+1/2}).
         U_half = markers_half.interpolate(v_half)
         power_fluid, kinetic, dissipation, max_speed = ns.energetics(v_half, f)  # global, all ranks

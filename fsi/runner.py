@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 from fsi import checkpoint
 from fsi import config as cfg
 from fsi.coupling import CoupledSolver
-from fsi.errors import FsiError, InstabilityError, SolidSolveError
+from fsi.errors import ConfigError, FsiError, InstabilityError, SolidSolveError
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import PVDCollection, SeriesWriter, oscillation_period, read_series, save_snapshot, write_vti
 from fsi.structures import FESolid, SpringMembrane, enclosed_area, initial_displacement
@@ -125,7 +125,7 @@ def build_structure(case: cfg.Case, comm=None):
     elif so.shape == "cylinder":
         mesh = fe.cylinder_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm)
     else:
-        mesh = fe.load_mesh(so.mesh_file, comm=comm)
+        mesh = fe.load_mesh(so.mesh_file, comm=comm, spacing=spacing)  # a .geo's unit sizes x spacing
     material = fe.make_material(so.material, E=so.E, nu=so.nu)
     solid = fe.QuasiStaticSolid(mesh, material, degree=so.degree, reuse_jacobian=so.reuse_jacobian,
                                 rtol=so.newton_rtol)
@@ -194,7 +194,12 @@ class Run:
         # is replaced: a refused one changes nothing there.
         resumed = self._resumable() if resume else None
         if self.rank == 0:
-            self.out.mkdir(parents=True, exist_ok=True)
+            try:
+                self.out.mkdir(parents=True, exist_ok=True)
+            except (FileExistsError, NotADirectoryError):
+                raise FsiError(f"-o {self.out}: not a folder (a file of that name exists)") from None
+            if not resume:
+                _clear_outputs(self.out)
             (self.out / "case.toml").write_text(cfg.dumps(case))
         self.wall0 = time.perf_counter()
         self.grid = PeriodicGrid(fl.n, fl.length, fl.dim)
@@ -209,6 +214,11 @@ class Run:
         self.structure, X0 = build_structure(case, self.comm)
         self.centre = case.solid.centre
         self.pairs = neighbour_pairs(self.structure.reference_positions)
+        coarse = float(np.max(self._gaps(self.structure.reference_positions), initial=0.0)) / self.grid.h
+        if case.solid.shape == "mesh" and case.ib.sample_spacing == 0 and coarse > 1:
+            raise ConfigError(f"solid.mesh_file = {case.solid.mesh_file!r}: its boundary nodes lie up to "
+                              f"{coarse:.3g} h apart, and ib.sample_spacing = 0 adds no points between them: "
+                              f"fluid would leak through; mesh the boundary at <= h, or set ib.sample_spacing")
         # The seed's pre-deformation opens gaps at its jumps (about 1.5 h at n = 128), which
         # its first steps widen a little: the guard allows each pair max(h, 2 x its initial gap).
         self.max_gap = np.maximum(case.ib.max_marker_gap * self.grid.h, 2 * self._gaps(X0))
@@ -245,6 +255,7 @@ class Run:
         if snaps:
             self._snapshot(0.0, X0, self.solver.v)
         self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > 0)
+        self.snapped_until = 0.0
 
     def _resumable(self):
         """The checkpoint's (structure state, the rest), if this run may resume from it."""
@@ -273,7 +284,9 @@ class Run:
                 self.pvd.entries = [(float(t), f"fields/fluid_{k:03d}.vti")
                                     for k, t in enumerate(st["snapshot_times"][: self.snapshots])]
         self.snap_times = list(st["snapshot_times"][: self.snapshots])
-        self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > s.t - 0.5 * self.dt)
+        # The requests not taken yet (a checkpoint of an older fsi: those after the last midpoint).
+        self.snapped_until = float(st.get("snapped_until", s.t - 0.5 * self.dt))
+        self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > self.snapped_until)
         log.info("%s: resumed at step %d, t = %.6e s", self.case.name, s.step_index, s.t)
 
     def write_checkpoint(self, structure_state=None):
@@ -284,6 +297,7 @@ class Run:
         checkpoint.write(self.out, self.comm, state, v=self._global(s.v), X=s.X, t=s.t, step=s.step_index,
                          dissipated=self.dissipated, rows=self.rows, snapshots=self.snapshots, E0=self.E0,
                          A0=self.A0, snapshot_times=np.array(self.snap_times, dtype=float),
+                         snapped_until=self.snapped_until,
                          case=_physics(self.case))
 
     # -- output ------------------------------------------------------------------------
@@ -344,10 +358,9 @@ class Run:
         """A time step to suggest: dt / factor, and no more than the stability estimate's."""
         return min(self.dt / factor, 0.6 * stable_dt(self.case))
 
-    def _check(self, rep, n, t):
+    def _check(self, rep, where):
         """Stop with the step, the time, the quantity and a smaller dt when a run goes wrong."""
-        dt, h, name = self.dt, self.grid.h, self.case.name
-        where = f"{name}: step {n}, t = {t:.6e} s"
+        dt, h = self.dt, self.grid.h
         E = self.structure.energy()
         if not all(math.isfinite(x) for x in (E, rep.kinetic, rep.max_speed)):
             raise InstabilityError(f"{where}: the solution is no longer finite (strain energy {E:.3e}, "
@@ -385,17 +398,23 @@ class Run:
         except ValueError:  # not the main thread: no signal handling
             handlers = {}
         progress = _Progress(case.name, self.n_steps * dt, case.output.progress_seconds, self.rank)
-        t_start, ratio = s.t, math.nan
+        t_start, ratio, last = s.t, math.nan, None
         try:
             while s.step_index < self.n_steps:
                 n = s.step_index + 1
                 t_half = s.t + 0.5 * dt
+                where = f"{case.name}: step {n}, t = {t_half:.6e} s"
                 before = self.structure.state()  # the solve's memory at step n - 1, for a failure
                 try:
-                    rep = s.step(dt, check=lambda r: self._check(r, n, t_half))
+                    rep = s.step(dt, check=lambda r: self._check(r, where))
                 except SolidSolveError as e:
-                    raise SolidSolveError(f"{case.name}: step {n}, t = {t_half:.6e} s: {e}; if the boundary "
-                                          f"moved too far in one step, try time.dt = {self._smaller_dt(2):.3e}") from e
+                    raise SolidSolveError(f"{where}: {e}; if the boundary moved too far in one step, "
+                                          f"try time.dt = {self._smaller_dt(2):.3e}") from e
+                except InstabilityError as e:
+                    if str(e).startswith(where):  # the check's own, which says where already
+                        raise
+                    raise InstabilityError(f"{where}: {e}; the run is unstable: try time.dt = "
+                                           f"{self._smaller_dt(4):.3e}") from e
                 E = self.structure.energy()
                 row = self._row(n, t_half, s.X_half, E, rep.kinetic, self.dissipated + 0.5 * dt * rep.dissipation,
                                 self.structure.newton_iterations, rep.power_structure, rep.power_fluid, rep.max_speed)
@@ -403,10 +422,12 @@ class Run:
                 ratio = row["energy_ratio"]
                 if n % case.output.series_every == 0:
                     self._write_row(row)
+                last = (t_half, s.X_half, rep.v_half)
                 if self.pending_snaps and t_half >= self.pending_snaps[0]:
-                    self._snapshot(t_half, s.X_half, rep.v_half)
+                    self._snapshot(*last)
                     while self.pending_snaps and t_half >= self.pending_snaps[0]:
                         self.pending_snaps.pop(0)
+                self.snapped_until = t_half  # every request up to here is taken
                 every = case.output.checkpoint_every
                 if every and n % every == 0:
                     self.write_checkpoint()
@@ -426,6 +447,14 @@ class Run:
                 signal.signal(sig, h)
             if self.rank == 0:
                 self.series.close()
+        # Snapshots asked for between the last step's midpoint and the run's end (t_end itself,
+        # often) show that step, at its midpoint time, as every snapshot does (the solid is
+        # solved there).
+        end = s.t * (1 + 1e-12)
+        if last is not None and self.pending_snaps and self.pending_snaps[0] <= end:
+            self._snapshot(*last)
+            self.pending_snaps = [t for t in self.pending_snaps if t > end]
+        self.snapped_until = max(self.snapped_until, end)
         self.write_checkpoint()
         progress.update(s.step_index, s.t, t_start, ratio, force=True)
         return self._summary()
@@ -447,6 +476,19 @@ class Run:
             }
             (self.out / "summary.toml").write_text("".join(f"{k} = {cfg._toml_value(v)}\n" for k, v in summary.items()))
         return self.comm.bcast(summary, root=0)
+
+
+# What a run writes in its folder (run.log is fsi study's): a fresh run removes an earlier
+# run's, whose checkpoint a --resume would take up and whose snapshots and summary would be
+# read as the new run's.
+_OUTPUTS = ("checkpoint.npz", "checkpoint.npz.tmp", "summary.toml", "series.csv", "fluid.pvd",
+            "snapshot_*.npz", "fields/fluid_*.vti", "fields/solid_*.xdmf", "fields/solid_*.h5")
+
+
+def _clear_outputs(out: Path):
+    for pattern in _OUTPUTS:
+        for path in out.glob(pattern):
+            path.unlink()
 
 
 def _physics(case: cfg.Case) -> str:

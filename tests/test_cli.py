@@ -92,6 +92,8 @@ def test_study_quick_draws_both_figures(tmp_path):
     (tmp_path / "fig1_snapshots.png").unlink()
     assert fsi_cli("plot", str(tmp_path)).returncode == 0
     assert (tmp_path / "fig1_snapshots.png").exists()
+    missing = fsi_cli("plot", str(tmp_path / "nowhere"))
+    assert missing.returncode == 2 and "no such folder" in missing.stderr and "Traceback" not in missing.stderr
 
 
 def test_petsc_option_words_split_by_one_rule():

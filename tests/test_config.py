@@ -99,3 +99,18 @@ def test_config_materials_are_the_solids():
     from fsi.solid.materials import MATERIALS
 
     assert set(cfg.MATERIALS) <= set(MATERIALS)
+
+
+def test_names_and_mesh_files_are_checked_and_strings_round_trip(tmp_path):
+    """A case's name names a folder (no '/', printable); a mesh file must exist; any string
+    dumps to TOML that loads back equal."""
+    for bad in ("a/b", "..", "run\n2", ""):
+        with pytest.raises(ConfigError, match="^name = "):
+            cfg.case_from_dict({"name": bad})
+    with pytest.raises(ConfigError, match=r"^solid\.mesh_file = 'nowhere\.msh' is invalid: an existing file"):
+        cfg.case_from_dict({"solid": {"shape": "mesh", "mesh_file": "nowhere.msh"}})
+    odd = tmp_path / 'mesh "q"\\x\t.msh'
+    odd.write_text("")
+    case = cfg.case_from_dict({"name": 'a "quoted" \\ name', "solid": {"shape": "mesh", "mesh_file": str(odd)}})
+    (tmp_path / "c.toml").write_text(cfg.dumps(case))
+    assert cfg.load_case(tmp_path / "c.toml") == case

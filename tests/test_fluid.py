@@ -576,3 +576,22 @@ def test_energetics_equal_their_definitions(dim, n):
         ns.energetics(v, f.astype(np.float32).astype(np.float64)), rel=1e-15)
     with pytest.raises(ValueError, match="f must have shape"):
         ns.energetics(v, f[0])
+
+
+def test_finite_input_whose_sums_overflow_raises_before_writing():
+    """v and f finite, but their sums overflow: the step raises (naming both) and writes neither
+    output, as for a non-finite input."""
+    from fsi.fluid.navier_stokes import NonFiniteInput
+
+    ns = NavierStokes(PeriodicGrid(8, 1.0, 2), 1.0, 0.01)
+    v_half, v_new = ns.step(np.zeros((2, 8, 8)), np.zeros((2, 8, 8)), 0.1)
+    before = v_half.copy(), v_new.copy()
+    with pytest.raises(NonFiniteInput, match="finite, but their sums overflow"):
+        ns.step(np.zeros((2, 8, 8)), np.full((2, 8, 8), 2e307), 1.0)
+    assert np.array_equal(v_half, before[0]) and np.array_equal(v_new, before[1])
+
+
+@pytest.mark.parametrize("kwargs, key", [({"length": True}, "length"), ({"dim": 3.0}, "dim")])
+def test_grid_refuses_bools_and_float_dims(kwargs, key):
+    with pytest.raises(ValueError, match=f"^{key} must be"):
+        PeriodicGrid(8, **kwargs)

@@ -277,3 +277,10 @@ def test_bad_inputs(rng):
         m.interpolate(np.zeros((2, 16, 16)), out=np.zeros((5, 2), np.float32))
     with pytest.raises(ValueError, match=r"of shape \(5, 2\), got \(5, 2\), dtype float64, not C-contiguous"):
         m.interpolate(np.zeros((2, 16, 16)), out=np.zeros((2, 5)).T)
+
+
+def test_complex_marker_positions_are_refused():
+    from fsi.fluid import PeriodicGrid
+
+    with pytest.raises(ValueError, match="marker positions X must be a real"):
+        Markers(PeriodicGrid(8, 1.0, 2), np.array([[0.3 + 1j, 0.4]]))

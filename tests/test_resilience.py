@@ -21,7 +21,7 @@ from fsi import checkpoint
 from fsi import config as cfg
 from fsi.errors import ConfigError, FsiError, InstabilityError, SolidSolveError
 from fsi.io import read_series
-from fsi.runner import COLUMNS, run_case, stable_dt
+from fsi.runner import COLUMNS, Run, run_case, stable_dt
 from fsi.studies import collagen
 
 MPIRUN = ["mpirun", "-n", "2"]
@@ -317,13 +317,13 @@ def test_guard_markers_drift_apart(tmp_path):
     X[0] += 3 * run.grid.h
     run.solver.X_half = X
     with pytest.raises(InstabilityError) as info:
-        run._check(rep, 1, 0.5 * run.dt)
+        run._check(rep, f"case: step 1, t = {0.5 * run.dt:.6e} s")
     msg = str(info.value)
     assert "step 1, t = " in msg and "neighbouring markers are" in msg and "ib.max_marker_gap = 1.0 h" in msg
     gap = float(msg.split("markers are ")[1].split()[0])
     assert gap > 2.5 and "leaks" in msg and "time.dt = " in msg
     run.solver.X_half = good
-    run._check(rep, 1, 0.5 * run.dt)  # the unperturbed state passes
+    run._check(rep, "case: step 1")  # the unperturbed state passes
 
 
 def test_guard_through_the_cli_is_one_message(tmp_path):
@@ -477,3 +477,111 @@ def test_resume_keeps_the_fields_already_written(tmp_path):
     assert not (off / "fields").exists()
     run_case(collagen_case("time.t_end=4e-4", "output.fields=true", snaps), off, resume=True)
     assert (off / "fields" / "solid_002.xdmf").exists() and (off / "fields" / "fluid_002.vti").exists()
+
+
+def test_fresh_run_clears_an_earlier_runs_output(tmp_path):
+    """A fresh run in a used folder leaves nothing of the earlier run: its checkpoint would be
+    resumed from (splicing two runs' series), its snapshots and summary read as the new run's."""
+    out = tmp_path / "out"
+    run_case(membrane_case("time.t_end=0.05", "output.checkpoint_every=2",
+                           "output.snapshot_times=[0.0, 0.01, 0.02, 0.03]"), out)
+    assert len(list(out.glob("snapshot_*.npz"))) == 4 and (out / "checkpoint.npz").exists()
+    # A fresh run stopped before its first checkpoint (as a kill would stop it).
+    longer = membrane_case("time.t_end=0.5", "output.checkpoint_every=1000", "output.snapshot_times=[0.0, 0.01]")
+    run = Run(longer, out)
+    assert not (out / "checkpoint.npz").exists() and not (out / "summary.toml").exists()
+    assert sorted(p.name for p in out.glob("snapshot_*.npz")) == ["snapshot_000.npz"]
+    run.series.close()
+    with pytest.raises(FsiError, match="no checkpoint.npz there"):
+        run_case(longer, out, resume=True)
+
+
+def test_resume_refuses_a_series_shorter_than_its_checkpoint(tmp_path):
+    path = tmp_path / "series.csv"
+    path.write_text("step,t\n0,0.0\n1,0.1\n2,0.")  # two whole rows, a torn third
+    with pytest.raises(FsiError, match="2 whole data rows, fewer than the 3"):
+        checkpoint.truncate_series(path, 3)
+    checkpoint.truncate_series(path, 2)
+    assert path.read_text() == "step,t\n0,0.0\n1,0.1\n"
+
+
+def test_snapshot_at_t_end_is_written_once(tmp_path):
+    """A snapshot asked for at t_end (after the last step's midpoint) shows the last step; a
+    resume to a later end does not take it again."""
+    out = tmp_path / "out"
+    case = membrane_case("time.dt=0.004", "time.t_end=0.02", "output.snapshot_times=[0.02, 0.04]")
+    run_case(case, out)
+    times = [float(np.load(p)["t"]) for p in sorted(out.glob("snapshot_*.npz"))]
+    assert times == [pytest.approx(0.018)]  # the 5th step's midpoint
+    run_case(membrane_case("time.dt=0.004", "time.t_end=0.04", "output.snapshot_times=[0.02, 0.04]"), out,
+             resume=True)
+    times = [float(np.load(p)["t"]) for p in sorted(out.glob("snapshot_*.npz"))]
+    assert times == [pytest.approx(0.018), pytest.approx(0.038)]
+
+
+def test_non_finite_forces_stop_with_step_time_and_checkpoint(tmp_path):
+    # Springs so stiff that the forces themselves overflow (1e306 overflows only on the grid).
+    case = membrane_case("solid.stiffness=1e308", "time.dt=1e-3", "time.t_end=0.01")
+    with pytest.raises(InstabilityError) as err:
+        run_case(case, tmp_path)
+    msg = str(err.value)
+    assert "step 1, t = 5.000000e-04 s" in msg and "force density spread from the boundary forces is not finite" in msg and "try time.dt" in msg
+    assert checkpoint.read(tmp_path, __import__("mpi4py.MPI", fromlist=["MPI"]).COMM_WORLD)[1]["step"] == 0
+
+
+def test_output_folder_that_is_a_file_is_refused(tmp_path):
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(FsiError, match="not a folder"):
+        run_case(membrane_case("time.t_end=0.01"), tmp_path / "afile")
+
+
+def test_geo_mesh_is_scaled_and_a_coarse_one_refused_without_sampling(tmp_path):
+    """shape = "mesh" (here a square): a .geo's sizes are multiplied by solid.spacing x h (unscaled, its unit
+    size would be 1 cm = 32 h here); a boundary coarser than h with no facet sampling would
+    leak: refused, naming the keys."""
+    def geo(size):
+        path = tmp_path / f"disk{size}.geo"
+        corners = [(0.35, 0.35), (0.65, 0.35), (0.65, 0.65), (0.35, 0.65)]  # a square, sizes `size`
+        path.write_text("".join(f"Point({i + 1}) = {{{x}, {y}, 0, {size}}};\n" for i, (x, y) in enumerate(corners))
+                        + "".join(f"Line({i + 1}) = {{{i + 1}, {(i + 1) % 4 + 1}}};\n" for i in range(4))
+                        + "Curve Loop(1) = {1, 2, 3, 4};\nPlane Surface(1) = {1};\n"
+                          "Physical Curve(1) = {1, 2, 3, 4};\nPhysical Surface(1) = {1};\n")
+        return ['solid.shape="mesh"', f'solid.mesh_file="{path}"', 'solid.initial="uniform"', "time.t_end=1e-6"]
+
+    widest = []
+    for spacing in (0.5, 1.0):
+        run = Run(collagen_case(*geo(1), f"solid.spacing={spacing}"), tmp_path / f"s{spacing}")
+        widest.append(np.max(run._gaps(run.structure.reference_positions)) / run.grid.h)
+        run.series.close()
+    assert widest[1] < 1 and widest[1] / widest[0] == pytest.approx(2, rel=0.1)
+    # A .msh keeps its own sizes: this one's boundary is 0.1 cm = 3.2 h coarse.
+    import gmsh
+
+    gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.open(geo(0.1)[1].split('"')[1])
+        gmsh.model.mesh.generate(2)
+        gmsh.write(str(tmp_path / "coarse.msh"))
+    finally:
+        gmsh.finalize()
+    coarse = ['solid.shape="mesh"', f'solid.mesh_file="{tmp_path / "coarse.msh"}"', 'solid.initial="uniform"',
+              "time.t_end=1e-6"]
+    Run(collagen_case(*coarse), tmp_path / "sampled").series.close()  # coarse, but sampled: it runs
+    with pytest.raises(ConfigError, match=r"solid\.mesh_file = .*3\.2 h apart.*ib\.sample_spacing = 0"):
+        Run(collagen_case(*coarse, "ib.sample_spacing=0"), tmp_path / "b")
+
+
+def test_study_never_reports_an_earlier_studys_summary(tmp_path):
+    """A case that fails now is reported failed, not with the summary a previous study left in
+    its folder; cases sharing a name (one folder) are refused before any runs."""
+    from fsi.studies import batch
+
+    ok = membrane_case("name=\"m\"", "time.t_end=0.01")
+    assert [s["name"] for s in batch.run_cases([ok], tmp_path, poll=0.1, echo=lambda *a: None)] == ["m"]
+    blows_up = membrane_case("name=\"m\"", f"time.dt={20 * 0.6 * stable_dt(membrane_case())!r}", "time.t_end=1.0")
+    assert batch.run_cases([blows_up], tmp_path, poll=0.1, echo=lambda *a: None) == []
+    assert not (tmp_path / "m" / "summary.toml").exists()
+    with pytest.raises(ConfigError, match=r"name: the cases of a study need distinct names, got \['m'\]"):
+        batch.run_cases([ok, ok], tmp_path / "twice")
+    assert not (tmp_path / "twice" / "m").exists()

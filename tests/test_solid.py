@@ -438,3 +438,63 @@ def test_meshes_3d_and_output(tmp_path):
         assert abs(np.ptp(data["points"][:, 1]) - 0.4 * 0.95) < 1e-9
 
 
+
+
+def test_state_carries_the_loads_and_reactions():
+    """A fresh solid restored from a loaded one's state continues bitwise (the dead loads are
+    part of the state), and reports the same reactions at once."""
+    a = cook(8.0, 1, 1e-3, reuse_jacobian=True)
+    b = QuasiStaticSolid(load_mesh(ROOT / "meshes" / "cook.geo", spacing=8.0, comm=MPI.COMM_WORLD),
+                         NeoHookean(E=15 / 16, nu=1 / 4), dirichlet_tags=(1,), traction_tags=(3,),
+                         reuse_jacobian=True)
+    b.set_state(a.state())
+    np.testing.assert_array_equal(b.reaction(), a.reaction())
+    for load in (2e-3, 3e-3):
+        np.testing.assert_array_equal(b.solve(None), a.solve(None))  # the same loads, kept
+        a.set_loads(traction=(0.0, load / 16.0))
+        b.set_loads(traction=(0.0, load / 16.0))
+    np.testing.assert_array_equal(b.solve(None), a.solve(None))
+
+
+@pytest.mark.mpi
+def test_bad_state_or_boundary_values_raise_on_every_rank():
+    """A state or u_b bad on one rank only raises on every rank (no rank left waiting in a
+    collective); a non-finite state is refused; the solid solves on afterwards."""
+    comm = MPI.COMM_WORLD
+    solid = QuasiStaticSolid(create_unit_square(comm, 4, 4), NeoHookean(E=1.0, nu=0.3), reuse_jacobian=True)
+    ub = 0.01 * solid.boundary_points
+    solid.solve(ub)
+    good = solid.state()
+    last = comm.rank == comm.size - 1
+    for bad in (good[:-1], np.where(np.arange(good.size) == 3, np.nan, good)):
+        with pytest.raises(ConfigError, match="does not fit|must be finite" if last else "another rank"):
+            solid.set_state(bad if last else good)
+    bad_ub = np.where(last, np.nan, ub)
+    with pytest.raises(ConfigError, match="non-finite" if last else "another rank"):
+        solid.solve(bad_ub)
+    with pytest.raises(ConfigError, match=r"u_b must be an \(M, dim\)"):
+        solid.solve("abc")
+    solid.set_state(good)
+    first = solid.solve(1.1 * ub)
+    solid.set_state(good)  # as if the failures never happened: the same solve, bitwise
+    np.testing.assert_array_equal(solid.solve(1.1 * ub), first)
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(dirichlet_tags=(1, 42)), r"dirichlet_tags = \(1, 42\): tag\(s\) \[42\] are not facet tags"),
+    (dict(dirichlet_tags=(1.7,)), "dirichlet_tags = .* must be integer facet tags"),
+    (dict(traction_tags=(99,)), r"traction_tags = \(99,\): tag\(s\) \[99\]"),
+    (dict(reuse_jacobian="no"), "reuse_jacobian = 'no' must be True or False"),
+    (dict(degree=True), "solid degree = True"),
+    (dict(petsc_prefix="-solid_"), "petsc_prefix = '-solid_' must be"),
+    (dict(petsc_prefix=None), "petsc_prefix = None must be")])
+def test_bad_tags_and_flags_name_themselves(kw, match):
+    m = load_mesh(ROOT / "meshes" / "cook.geo", spacing=16.0, comm=MPI.COMM_WORLD)
+    with pytest.raises(ConfigError, match=match):
+        QuasiStaticSolid(m, NeoHookean(E=1.0, nu=0.3), **kw)
+
+
+def test_traction_without_traction_tags_says_so():
+    solid = QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 2, 2), NeoHookean(E=1.0, nu=0.3))
+    with pytest.raises(ConfigError, match=r"built with traction_tags=\(\)"):
+        solid.solve(None, traction=(0.0, 1.0))

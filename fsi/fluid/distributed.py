@@ -47,7 +47,7 @@ from mpi4py_fft import PFFT
 
 from fsi.fluid import fft, native
 from fsi.fluid.grid import PeriodicGrid
-from fsi.fluid.navier_stokes import _positive, _Stepper
+from fsi.fluid.navier_stokes import NonFiniteInput, _positive, _Stepper
 
 class DistributedNavierStokes(_Stepper):
     """Incompressible Navier-Stokes on a periodic grid split in slabs along axis 0 over ``comm``.
@@ -207,8 +207,8 @@ class DistributedNavierStokes(_Stepper):
         if self.comm.allreduce(bool(bad), op=MPI.LOR):
             self._field("v", v, collective=False)
             self._field("f", f, collective=False)
-            raise ValueError("v and f must be finite: a non-finite value on another rank "
-                             "(or their sums overflowed)")
+            raise NonFiniteInput("v and f must be finite: a non-finite value on another rank "
+                                 "(or their sums overflowed)")
 
     # -- diagnostics ----------------------------------------------------------------------------
     def project(self, v):
@@ -295,7 +295,7 @@ class DistributedNavierStokes(_Stepper):
         raises, so a bad slab on one rank raises on all of them, each with its own message."""
         x = np.asarray(x)
         shape = self.local_vector_shape
-        msg = None
+        msg, error = None, ValueError
         if x.shape != shape:
             msg = f"{name} must have shape {shape} (this rank's local_vector_shape), got shape {x.shape}"
         elif x.dtype.kind not in "fiu":
@@ -304,6 +304,7 @@ class DistributedNavierStokes(_Stepper):
             bad = ~np.isfinite(x)
             if bad.any():
                 idx = tuple(int(i) for i in np.argwhere(bad)[0])
+                error = NonFiniteInput
                 msg = (f"{name} must be finite, got {int(bad.sum())} non-finite values on rank "
                        f"{self.comm.Get_rank()} (first local {name}[{idx}] = {x[idx]!r})")
         if collective:
@@ -311,7 +312,7 @@ class DistributedNavierStokes(_Stepper):
             if failed and msg is None:
                 msg = f"{name}: bad input on another rank (its own message says which)"
         if msg is not None:
-            raise ValueError(msg)
+            raise error(msg)
         return x
 
     def __repr__(self):

@@ -12,7 +12,8 @@ import numpy as np
 
 
 def _check_finite_positive(name, value):
-    if not (isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value) and value > 0):
+    if isinstance(value, bool) or not (isinstance(value, (int, float, np.integer, np.floating))
+                                       and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a finite positive number, got {value!r}")
 
 
@@ -22,7 +23,7 @@ class PeriodicGrid:
     def __init__(self, n: int, length: float = 1.0, dim: int = 2):
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 8 or n % 2:
             raise ValueError(f"n must be an even integer >= 8, got {n!r}")
-        if dim not in (2, 3) or isinstance(dim, bool):
+        if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim!r}")
         _check_finite_positive("length", length)
         self.n = int(n)

@@ -55,6 +55,11 @@ from fsi.fluid.grid import PeriodicGrid
 from fsi.fluid.operators import SCHEMES
 
 
+class NonFiniteInput(ValueError):
+    """The ValueError of a non-finite value in a step's input v or f (it names which): to a
+    coupled run the sign that its forces overflowed."""
+
+
 def _real_number(name, value):
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name} must be a real number, got {value!r}")
@@ -205,7 +210,9 @@ class NavierStokes(_Stepper):
         dc = self._fft.spectral[(slice(None),) + (0,) * self.grid.dim]
         if not np.isfinite(dc).all():
             self._field("v", v)
-            self._field("f", f)  # raises unless the sum merely overflowed
+            self._field("f", f)
+            raise NonFiniteInput(f"v and f are finite, but their sums overflow (max |v| = {np.max(np.abs(v)):.3e}, "
+                                 f"max |f| = {np.max(np.abs(f)):.3e})")
 
     # -- diagnostics (allocate freely: not in the time loop's hot path) ----------------------
     def project(self, v):
@@ -271,7 +278,7 @@ class NavierStokes(_Stepper):
             bad = ~np.isfinite(x)
             if bad.any():
                 idx = tuple(int(i) for i in np.argwhere(bad)[0])
-                raise ValueError(f"{name} must be finite, got {int(bad.sum())} non-finite values "
+                raise NonFiniteInput(f"{name} must be finite, got {int(bad.sum())} non-finite values "
                                  f"(first {name}[{idx}] = {x[idx]!r})")
         return x
 

@@ -38,6 +38,8 @@ def _check_grid(grid):
 def _check_positions(grid, X) -> np.ndarray:
     """X as a float (M, dim) array of finite numbers, or a ValueError saying what is wrong."""
     try:
+        if np.iscomplexobj(X):  # asarray would drop the imaginary part with a mere warning
+            raise TypeError(f"dtype {np.asarray(X).dtype}")
         X = np.asarray(X, dtype=float)
     except (TypeError, ValueError) as err:
         raise ValueError(f"marker positions X must be a real (M, {grid.dim}) array: {err}") from None

@@ -22,6 +22,8 @@ the residual evaluation that tests convergence: no extra assembly.
 import sys
 
 import basix
+import re
+
 import numpy as np
 import ufl
 from dolfinx import fem
@@ -101,8 +103,13 @@ class QuasiStaticSolid:
                  reuse_ratio=0.7):
         if not isinstance(material, Material):
             raise ConfigError(f"material must be an fsi.solid Material, got {material!r}")
-        if not (isinstance(degree, (int, np.integer)) and 1 <= degree <= 4):
+        if isinstance(degree, bool) or not (isinstance(degree, (int, np.integer)) and 1 <= degree <= 4):
             raise ConfigError(f"solid degree = {degree!r} must be an integer in 1..4")
+        if not isinstance(reuse_jacobian, (bool, np.bool_)):
+            raise ConfigError(f"reuse_jacobian = {reuse_jacobian!r} must be True or False")
+        if not (isinstance(petsc_prefix, str) and re.fullmatch(r"[A-Za-z0-9_]*", petsc_prefix)):
+            raise ConfigError(f"petsc_prefix = {petsc_prefix!r} must be a string of letters, digits and "
+                              f"underscores (PETSc's options prefix, e.g. 'solid_')")
         _number("rtol", rtol, lambda x: x > 0, "a positive number")
         _number("atol", atol, lambda x: x >= 0, "a number >= 0")
         _number("reuse_ratio", reuse_ratio, lambda x: 0 < x < 1, "a number in (0, 1)")
@@ -202,13 +209,9 @@ class QuasiStaticSolid:
         msh, dim = self.mesh.mesh, self.dim
         self._load_forms = []
         constants = {}
-        tags = tuple(int(t) for t in np.atleast_1d(traction_tags)) if len(
-            np.atleast_1d(traction_tags)) else ()
+        tags = self._facet_tags("traction_tags", traction_tags)
         if tags:
-            ft = self.mesh.facet_tags
-            if ft is None:
-                raise ConfigError("traction_tags need a mesh with facet tags")
-            ds = ufl.Measure("ds", domain=msh, subdomain_data=ft,
+            ds = ufl.Measure("ds", domain=msh, subdomain_data=self.mesh.facet_tags,
                              metadata={"quadrature_degree": max(q, 2 * self.degree)})
             for tag in tags:
                 constants[tag] = fem.Constant(msh, np.zeros(dim, dtype=PETSc.ScalarType))
@@ -219,6 +222,24 @@ class QuasiStaticSolid:
             self._load_forms.append(ufl.inner(self._body, v) * dx)
         return constants
 
+    def _facet_tags(self, name, tags):
+        """``tags`` as a tuple of ints, each a facet tag of the mesh on some rank (else ConfigError:
+        a load or boundary on no facet would act on nothing, silently). The same on every rank."""
+        given = tuple(np.atleast_1d(np.asarray(tags, dtype=object))) if tags is not None else ()
+        if not given:
+            return ()
+        if not all(isinstance(t, (int, np.integer)) and not isinstance(t, bool) for t in given):
+            raise ConfigError(f"{name} = {tags!r} must be integer facet tags")
+        ft = self.mesh.facet_tags
+        if ft is None:
+            raise ConfigError(f"{name} need a mesh with facet tags")
+        known = sorted(set().union(*self.comm.allgather(set(int(v) for v in np.unique(ft.values)))))
+        missing = [int(t) for t in given if int(t) not in known]
+        if missing:
+            raise ConfigError(f"{name} = {tuple(int(t) for t in given)}: tag(s) {missing} are not facet tags of "
+                              f"this mesh (its tags: {known})")
+        return tuple(int(t) for t in given)
+
     def _set_up_boundary(self, dirichlet_tags):
         """Prescribed dofs, their fixed global order, and the index maps to use it fast."""
         msh, V, dim = self.mesh.mesh, self.V, self.dim
@@ -227,10 +248,8 @@ class QuasiStaticSolid:
         if dirichlet_tags is None:
             facets = exterior_facet_indices(msh.topology)
         else:
+            tags = np.array(self._facet_tags("dirichlet_tags", dirichlet_tags), dtype=np.int32)
             ft = self.mesh.facet_tags
-            if ft is None:
-                raise ConfigError("dirichlet_tags need a mesh with facet tags")
-            tags = np.atleast_1d(np.asarray(dirichlet_tags, dtype=np.int32))
             facets = ft.indices[np.isin(ft.values, tags)]
         blocks = fem.locate_dofs_topological(V, tdim - 1, facets)  # owned + ghost
         imap = V.dofmap.index_map
@@ -417,6 +436,8 @@ class QuasiStaticSolid:
         """Dead loads: traction {tag: vector} (or one vector if one tag), body force vector."""
         traction = traction if traction is not None else {}
         if not isinstance(traction, dict):
+            if not self._traction:
+                raise ConfigError("traction given but the solid was built with traction_tags=()")
             if len(self._traction) != 1:
                 raise ConfigError("give traction as {tag: vector} when several tags carry loads")
             traction = {next(iter(self._traction)): traction}
@@ -461,11 +482,17 @@ class QuasiStaticSolid:
         Raises SolidSolveError (state restored) if Newton fails or an element inverts.
         """
         M, dim = self.num_boundary_dofs, self.dim
-        u_b = np.zeros((M, dim)) if u_b is None else np.array(u_b, dtype=float)  # a copy
-        if u_b.shape != (M, dim):
-            raise ConfigError(f"boundary displacement has shape {u_b.shape}, expected {(M, dim)}")
-        if not np.all(np.isfinite(u_b)):
-            raise ConfigError("boundary displacement has non-finite entries")
+        error = None
+        try:
+            u_b = np.zeros((M, dim)) if u_b is None else np.array(u_b, dtype=float)  # a copy
+        except (TypeError, ValueError):
+            error = f"boundary displacement u_b must be an (M, dim) = {(M, dim)} array of numbers, got {u_b!r}"
+        else:
+            if u_b.shape != (M, dim):
+                error = f"boundary displacement has shape {u_b.shape}, expected {(M, dim)}"
+            elif not np.all(np.isfinite(u_b)):
+                error = "boundary displacement has non-finite entries"
+        self._agree(error)
         memory, loads = self.state(), self._loads()
         if traction is not None or body_force is not None:
             self.set_loads(traction, body_force)
@@ -475,12 +502,21 @@ class QuasiStaticSolid:
             self._set_load_values(loads)  # the loads and all the state, the lagged tangent too:
             self.set_state(memory)        # as if never called
             raise
-        react = np.zeros((M, dim))
-        react[self._own_pos] = self._reaction_rows.reshape(-1, self._bs)
+        self._reaction = self._gather_reaction(self._reaction_rows)
+        return self._reaction.copy()
+
+    def _gather_reaction(self, rows):
+        """The reactions (M, dim) on every rank from this rank's owned boundary rows."""
+        react = np.zeros((self.num_boundary_dofs, self.dim))
+        react[self._own_pos] = np.asarray(rows).reshape(-1, self._bs)
         if self.comm.size > 1:
             self.comm.Allreduce(MPI.IN_PLACE, react, op=MPI.SUM)
-        self._reaction = react
-        return react.copy()
+        return react
+
+    def _agree(self, error):
+        """Raise ConfigError(error) on every rank if any rank has one (the others say so)."""
+        if self.comm.allreduce(error is not None, op=MPI.LOR):
+            raise ConfigError(error or "bad input on another rank (its own error says which)")
 
     def _solve_path(self, b0, b1, depth):
         """Reach boundary values b1 from the solution at b0, halving the step on failure."""
@@ -625,7 +661,7 @@ class QuasiStaticSolid:
     # solutions and their residuals (the predictor's), and with reuse_jacobian the state the
     # lagged tangent was assembled at (set_state assembles it there again: the same matrix, so
     # the same factors). After a header:
-    _HEADER = 9  # n_u, n_b, n_g, n_history, has_b, has_jac, jac_ready, stale, extra_its
+    _HEADER = 10  # n_u, n_b, n_g, n_history, has_b, has_jac, jac_ready, stale, extra_its, n_loads
 
     def state(self):
         """This rank's whole solver state as one flat float array (for checkpoints): equal
@@ -633,11 +669,15 @@ class QuasiStaticSolid:
         n_u, g = self.u.x.array.size, np.asarray(self._g_full, dtype=float).ravel()
         b = self._cached_b if self._cached_b is not None else np.zeros(0)
         jac = self._jac_x if (self._jac_x is not None and self._jac_ready) else np.zeros(0)
+        traction, body = self._loads()
+        loads = [np.ravel(t) for t in traction] + ([] if body is None else [np.ravel(body)])
+        n_loads = sum(x.size for x in loads)
         head = [n_u, b.size, g.size, len(self._history), self._cached_b is not None, jac.size > 0,
-                self._jac_ready, self._stale, self._extra_its]
+                self._jac_ready, self._stale, self._extra_its, n_loads]
         parts = [np.array(head, dtype=float), self.u.x.array, b, g, jac]
         for g_past, u_past, b_past in self._history:
             parts += [np.ravel(g_past), u_past, b_past]
+        parts += loads  # the dead loads' values, last
         return np.concatenate([np.asarray(p, dtype=float).ravel() for p in parts])
 
     def set_state(self, arr):
@@ -645,18 +685,27 @@ class QuasiStaticSolid:
         solves is dropped)."""
         a = np.asarray(arr, dtype=float).ravel()
         n_u, M, n_res = self.u.x.array.size, self.num_boundary_dofs * self.dim, self._b.getLocalSize()
-        if a.size == n_u:
+        n_loads = sum(c.value.size for c in self._traction.values()) + (0 if self._body is None else self.dim)
+        # Checked on every rank, then agreed: a rank that raised alone would leave the others
+        # waiting in the collectives below.
+        bare = a.size == n_u
+        head = (np.nan_to_num(a[: self._HEADER], nan=-1, posinf=-1, neginf=-1).astype(np.int64)
+                if a.size >= self._HEADER else np.zeros(self._HEADER, int))
+        n_b, n_hist, has_b, has_jac = int(head[1]), int(head[3]), bool(head[4]), bool(head[5])
+        size = self._HEADER + n_u * (1 + has_jac) + n_b + M + n_hist * (M + n_u + n_res) + n_loads
+        error = None
+        if not bare and (head[0] != n_u or n_b not in (0, n_res) or head[2] != M or head[9] != n_loads or not (
+                0 <= n_hist <= len(self._EXTRAPOLATE)) or a.size != size):
+            error = (f"a solid state of size {a.size} does not fit this solid ({n_u} dofs on this rank, "
+                     f"{self.num_boundary_dofs} boundary points): another mesh or rank count?")
+        elif not np.all(np.isfinite(a)):
+            error = f"a solid state must be finite, got {int(np.sum(~np.isfinite(a)))} non-finite entries"
+        self._agree(error)
+        if self.comm.allreduce(bare, op=MPI.LOR):  # a bare displacement (on some rank: on all)
             self._restore(a.copy())
             self._g_full = self.boundary_displacement()
             self._jac_ready = False
             return
-        head = a[: self._HEADER].astype(np.int64) if a.size >= self._HEADER else np.zeros(self._HEADER, int)
-        n_b, n_hist, has_b, has_jac = int(head[1]), int(head[3]), bool(head[4]), bool(head[5])
-        size = self._HEADER + n_u * (1 + has_jac) + n_b + M + n_hist * (M + n_u + n_res)
-        if head[0] != n_u or n_b not in (0, n_res) or head[2] != M or not (
-                0 <= n_hist <= len(self._EXTRAPOLATE)) or a.size != size:
-            raise ConfigError(f"a solid state of size {a.size} does not fit this solid ({n_u} dofs on this "
-                              f"rank, {self.num_boundary_dofs} boundary points): another mesh or rank count?")
         pos = self._HEADER
 
         def take(n):
@@ -667,6 +716,10 @@ class QuasiStaticSolid:
         u, b, g = take(n_u), take(n_b), take(M).reshape(-1, self.dim)
         jac = take(n_u) if has_jac else None
         history = [(take(M).reshape(-1, self.dim), take(n_u), take(n_res)) for _ in range(n_hist)]
+        loads = take(n_loads)
+        sizes = np.cumsum([c.value.size for c in self._traction.values()])
+        self._set_load_values((np.split(loads[: sizes[-1] if len(sizes) else 0], sizes[:-1]),
+                               None if self._body is None else loads[loads.size - self.dim:]))
         if has_jac:  # the lagged tangent, assembled where it was
             self.u.x.array[:] = jac
             self._x.stateIncrease()
@@ -676,6 +729,7 @@ class QuasiStaticSolid:
         self._history = history
         self._jac_ready = bool(head[6]) and (has_jac or not self.reuse_jacobian)
         self._stale, self._extra_its = bool(head[7]), int(head[8])
+        self._reaction = self._gather_reaction(b[self._own_rows] if has_b else np.zeros(len(self._own_rows)))
 
     def boundary_displacement(self):
         """The boundary dofs' current displacement (M, dim), the same on every rank."""

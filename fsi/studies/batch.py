@@ -16,6 +16,7 @@ import tomllib
 from pathlib import Path
 
 from fsi import config as cfg
+from fsi.errors import ConfigError
 
 
 def _error_line(path: Path) -> str:
@@ -57,6 +58,11 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     out.mkdir(parents=True, exist_ok=True)
     folders = [(str(Path(key) / case.name) if key else case.name, case) for key, cases in sets.items()
                for case in cases]
+    names = [name for name, _ in folders]
+    twice = sorted({name for name in names if names.count(name) > 1})
+    if twice:  # one folder for two cases running side by side: each would overwrite the other
+        raise ConfigError(f"name: the cases of a study need distinct names, got {twice} more than once "
+                          f"(a --set name=... renames every case)")
     # Longest first (by step count) keeps the jobs busy to the end.
     pending = sorted(folders, key=lambda fc: -fc[1].time.t_end / time_step(fc[1]))
     running: dict[str, tuple[subprocess.Popen, object]] = {}
@@ -69,6 +75,7 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
             d = out / name
             d.mkdir(parents=True, exist_ok=True)
             (d / "case.toml").write_text(cfg.dumps(case))
+            (d / "summary.toml").unlink(missing_ok=True)  # an earlier study's: not this run's result
             logf = open(d / "run.log", "w")
             p = subprocess.Popen([sys.executable, "-m", "fsi", "run", str(d / "case.toml"), "-o", str(d),
                                   *extra_args],
@@ -92,7 +99,7 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     for key, cases in sets.items():
         for case in cases:
             f = out / key / case.name / "summary.toml"
-            if f.exists():
+            if f.exists() and (str(Path(key) / case.name) if key else case.name) not in failed:
                 summaries[key].append(tomllib.loads(f.read_text()))
     if failed:
         names = ", ".join(failed)
