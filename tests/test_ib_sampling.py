@@ -103,6 +103,12 @@ def check_bridge(grid, X, facets, spacing, kernel, layout):
     m = B.T @ W
     u_samples = b.inner.interpolate(v)
     assert np.allclose(m @ U, W @ u_samples, rtol=1e-13, atol=1e-15)
+    # An out array is filled as given, or refused as the plain bridge refuses it.
+    out = np.empty((len(X), d))
+    assert b.interpolate(v, out=out) is out and np.array_equal(out, U)
+    for bad in (np.empty((len(X), d), np.float32), np.empty((1, len(X), d))):
+        with pytest.raises(ValueError, match="out must be a C-contiguous float64 array"):
+            b.interpolate(v, out=bad)
     return b, B, W
 
 

@@ -31,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from fsi.ib.markers import _check_array
+from fsi.ib.markers import _Bridge, _check_array
 
 
 def _lattice(nv: int, k: int):
@@ -175,9 +175,10 @@ class SampledMarkers:
         return self.inner.X
 
     def interpolate(self, v, out=None) -> np.ndarray:
-        U = self.sampling.average(self.inner.interpolate(v))
-        if out is None:
+        U = self.sampling.average(self.inner.interpolate(v))  # collective when distributed: out
+        if out is None:                                        # is checked after it
             return U
+        out = _Bridge._check_out("out", out, U.shape)
         out[...] = U
         return out
 
