@@ -498,3 +498,20 @@ def test_traction_without_traction_tags_says_so():
     solid = QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 2, 2), NeoHookean(E=1.0, nu=0.3))
     with pytest.raises(ConfigError, match=r"built with traction_tags=\(\)"):
         solid.solve(None, traction=(0.0, 1.0))
+
+
+def test_snes_max_it_option_is_the_solids_max_iterations():
+    """-<prefix>snes_max_it wins over max_iterations, and the solid's own convergence test (and
+    attribute) follow it: one limit, not two."""
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    opts["cap_snes_max_it"] = 1
+    try:
+        solid = QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 4, 4), NeoHookean(E=1.0, nu=0.3),
+                                 petsc_prefix="cap_", max_iterations=30, max_bisections=0, rtol=1e-14)
+    finally:
+        opts.delValue("cap_snes_max_it")
+    assert solid.max_iterations == 1
+    with pytest.raises(SolidSolveError, match="DIVERGED_MAX_IT"):
+        solid.solve(0.2 * (solid.boundary_points - 0.5) ** 2)

@@ -363,6 +363,8 @@ class QuasiStaticSolid:
         finally:
             if default_search:
                 opts.delValue(key)
+        # -<prefix>snes_max_it wins over max_iterations, which the convergence test reads too.
+        self.max_iterations = int(snes.getTolerances()[3])
         self.snes = snes
 
     # -- SNES callbacks -------------------------------------------------------------
