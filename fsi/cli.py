@@ -60,8 +60,10 @@ def cmd_study(args):
     table = batch.summary_table(summaries, labels)
     print(table)
     (out / "summary.txt").write_text(table + "\n")
-    plotting.draw_collagen_study(out)
-    print(f"figures: {out / 'fig2_energy_ratio.png'}, {out / 'fig1_snapshots.png'}")
+    drawn = plotting.draw_collagen_study(out)
+    print(f"figures: {', '.join(str(p) for p in drawn)}")
+    if len(drawn) < 2:
+        print("fig1_snapshots.png not drawn: case III wrote no snapshots (output.snapshot_times)")
     return 0 if len(summaries) == len(cases) else 1
 
 

@@ -15,6 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.tri as mtri  # noqa: E402
 import numpy as np  # noqa: E402
 
+from fsi.errors import FsiError  # noqa: E402
 from fsi.io import read_series  # noqa: E402
 
 DYN_PER_MPA = 1e7
@@ -77,14 +78,18 @@ def _colour_bars(fig, tpc, cs, caxes=(None, None), **where):
     cb.set_label("fluid: speed (cm/s)", fontsize=8)
 
 
-def draw_collagen_study(outdir):
-    """fig2_energy_ratio.png and fig1_snapshots.png in ``outdir``, from its case folders."""
+def draw_collagen_study(outdir) -> list[Path]:
+    """fig2_energy_ratio.png and fig1_snapshots.png in ``outdir``, from its case folders; returns
+    the figures drawn (Fig. 1 needs case III's snapshots). A figure not drawn is removed, so an
+    earlier study's never passes for this one's."""
     from fsi.studies.collagen import TABLE1
 
     out = Path(outdir)
     present = [s for s in TABLE1 if (out / s.case / "series.csv").exists()]
     if not present:
-        raise FileNotFoundError(f"no case output (I..V/series.csv) under {out}")
+        raise FsiError(f"no case output (I..V/series.csv) under {out}")
+    drawn = [out / "fig2_energy_ratio.png"]
+    (out / "fig1_snapshots.png").unlink(missing_ok=True)
     zoom = (0.2, 0.8)
 
     # Fig. 2: E(t)/E(0) for the five solutions, with the stress of cases I and V at 0.28 ms.
@@ -129,6 +134,8 @@ def draw_collagen_study(outdir):
         fig.suptitle("Case III (0.50 M NaCl): solid stress and fluid speed contours (seed Fig. 1)", fontsize=10)
         fig.savefig(out / "fig1_snapshots.png", dpi=120, bbox_inches="tight")
         plt.close(fig)
+        drawn.append(out / "fig1_snapshots.png")
+    return drawn
 
 
 SCHEME_TITLES = {"collocated": "collocated grid", "staggered": "staggered (MAC) grid"}
@@ -143,7 +150,7 @@ def draw_compare_schemes(outdir):
     out = Path(outdir)
     schemes = [s for s in SCHEMES if any((out / s / c.case / "series.csv").exists() for c in TABLE1)]
     if not schemes:
-        raise FileNotFoundError(f"no case output ({'|'.join(SCHEMES)}/I..V/series.csv) under {out}")
+        raise FsiError(f"no case output ({'|'.join(SCHEMES)}/I..V/series.csv) under {out}")
     fig, axes = plt.subplots(2, len(schemes), figsize=(6.2 * len(schemes), 7.5), squeeze=False,
                              sharex=True, gridspec_kw={"height_ratios": [1.6, 1], "hspace": 0.12})
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]

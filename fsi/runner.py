@@ -344,13 +344,20 @@ class Run:
             return
         if not self.distributed:
             vort = self.ns.vorticity(v)
-        arrays = {"t": t, "markers": X, "speed": np.sqrt(np.sum(v * v, axis=0)), "vorticity": vort, "velocity": v}
+        # The files' point data and the plots' speed on the nodes: the staggered scheme's face
+        # and edge values averaged there. The snapshot keeps the scheme's own velocity too
+        # (component i at (m + offsets[i]) h), for analyses on the scheme's grid.
+        ops = self.ns.ops
+        v_nodes = ops.at_nodes(v, ops.offsets)
+        vort = ops.at_nodes(vort.reshape((-1,) + v.shape[1:]), ops.vorticity_offsets()).reshape(vort.shape)
+        arrays = {"t": t, "markers": X, "speed": np.sqrt(np.sum(v_nodes * v_nodes, axis=0)), "vorticity": vort,
+                  "velocity": v, "offsets": ops.offsets}
         if plot is not None:
             arrays.update(points=plot["points"], triangles=plot["triangles"], von_mises=plot["von_mises"])
         save_snapshot(self.out / f"snapshot_{k:03d}.npz", **arrays)
         if self.case.output.fields:
             name = f"fluid_{k:03d}.vti"
-            write_vti(self.fields_dir / name, self.grid, {"velocity": v, "vorticity": vort})
+            write_vti(self.fields_dir / name, self.grid, {"velocity": v_nodes, "vorticity": vort})
             self.pvd.add(t, f"fields/{name}")
 
     # -- guards ------------------------------------------------------------------------
@@ -470,8 +477,7 @@ class Run:
                 "E0": self.E0, "period": oscillation_period(t, d["shape"]),
                 "ratio_028ms": float(np.interp(0.28e-3, t, r)) if t[-1] >= 0.28e-3 else math.nan,
                 "ratio_end": float(r[-1]),
-                "area_drift_end": float((enclosed_area(s.X, self.centre) - self.A0) / self.A0)
-                if fl.dim == 2 else math.nan,
+                "area_drift_end": float(d["area_drift"][-1]),  # at the last row's time, as ratio_end
                 "wall_seconds": time.perf_counter() - self.wall0,
             }
             (self.out / "summary.toml").write_text("".join(f"{k} = {cfg._toml_value(v)}\n" for k, v in summary.items()))

@@ -46,6 +46,10 @@ def test_run_writes_series_fields_and_summary(tmp_path):
     assert len(list(d.glob("snapshot_*.npz"))) == 2
     assert len(list((d / "fields").glob("fluid_*.vti"))) == 2 and (d / "fluid.pvd").exists()
     assert len(list((d / "fields").glob("solid_*.xdmf"))) == 2
+    import tomllib
+
+    summary = tomllib.loads((d / "summary.toml").read_text())  # the end values: the last row's
+    assert summary["area_drift_end"] == series["area_drift"][-1] and summary["ratio_end"] == series["energy_ratio"][-1]
 
 
 def test_solid_petsc_options_pass_through(tmp_path):
@@ -92,6 +96,11 @@ def test_study_quick_draws_both_figures(tmp_path):
     (tmp_path / "fig1_snapshots.png").unlink()
     assert fsi_cli("plot", str(tmp_path)).returncode == 0
     assert (tmp_path / "fig1_snapshots.png").exists()
+    # Without case III's snapshots Fig. 1 cannot be drawn: the old one goes, not passed off as new.
+    for snap in (tmp_path / "III").glob("snapshot_*.npz"):
+        snap.unlink()
+    assert fsi_cli("plot", str(tmp_path)).returncode == 0
+    assert (tmp_path / "fig2_energy_ratio.png").exists() and not (tmp_path / "fig1_snapshots.png").exists()
     missing = fsi_cli("plot", str(tmp_path / "nowhere"))
     assert missing.returncode == 2 and "no such folder" in missing.stderr and "Traceback" not in missing.stderr
 

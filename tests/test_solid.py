@@ -436,6 +436,16 @@ def test_meshes_3d_and_output(tmp_path):
         assert np.all(data["von_mises"] > 0)
         # The deformed points are the boundary displaced as prescribed.
         assert abs(np.ptp(data["points"][:, 1]) - 0.4 * 0.95) < 1e-9
+    # The stress written is the whole 3x3 one (plane strain: sigma_zz != 0), the von Mises
+    # written beside it is that tensor's.
+    from fsi.solid.output import _fields
+
+    f = _fields(solid)
+    sig = f.sigma.x.array.reshape(-1, 3, 3)
+    assert np.min(np.abs(sig[:, 2, 2])) > 0 and np.allclose(sig[:, :2, 2], 0) and np.allclose(sig[:, 2, :2], 0)
+    dev = sig - np.trace(sig, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
+    vm = np.sqrt(1.5 * np.sum(dev * dev, axis=(1, 2)))
+    assert np.allclose(vm, f.vm.x.array, rtol=1e-12, atol=0)
 
 
 

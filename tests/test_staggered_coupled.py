@@ -299,3 +299,37 @@ def test_study_compare_schemes(tmp_path):
     fig.unlink()
     assert subprocess.run([sys.executable, "-m", "fsi", "plot", str(tmp_path)]).returncode == 0
     assert fig.exists()
+
+
+def test_staggered_fields_are_written_at_the_nodes():
+    """The MAC velocity (faces) and vorticity (cell edges) are averaged to the nodes for the
+    files' point data and the plots' speed; the averaging is exact on a Fourier mode: the
+    face samples' mean is the node sample times cos(pi k h / L)."""
+    from fsi.fluid.operators import StaggeredOperators
+
+    grid = PeriodicGrid(16, 2.0, 2)
+    ops = StaggeredOperators(grid)
+    k, x = 3, grid.coordinates()
+    c = ops.velocity_coordinates()
+    faces = np.array([np.cos(2 * np.pi * k * c[i][i] / grid.length) for i in range(2)])
+    nodes = ops.at_nodes(faces, ops.offsets)
+    damp = math.cos(math.pi * k * grid.h / grid.length)
+    for i in range(2):
+        assert np.abs(nodes[i] - damp * np.cos(2 * np.pi * k * x[i] / grid.length)).max() < 1e-14
+    cell = np.cos(2 * np.pi * k * (x[0] + 0.5 * grid.h) / grid.length) * np.cos(2 * np.pi * (x[1] + 0.5 * grid.h) / grid.length)
+    want = damp * math.cos(math.pi * grid.h / grid.length) * np.cos(2 * np.pi * k * x[0] / grid.length) \
+        * np.cos(2 * np.pi * x[1] / grid.length)
+    assert np.abs(ops.at_nodes(cell[None], ops.vorticity_offsets())[0] - want).max() < 1e-14
+
+
+def test_staggered_run_writes_node_speed_and_face_velocity(tmp_path):
+    from fsi.runner import Run
+
+    c = case(n=32, t_end=2e-5, snapshots=(2e-5,))
+    r = Run(c, tmp_path)
+    r.execute()
+    snap = load_snapshots(tmp_path)[-1]
+    v = r.ns._v_half  # the last step's v^{n+1/2}, the snapshot's
+    assert np.array_equal(snap["velocity"], v) and np.array_equal(snap["offsets"], r.ns.ops.offsets)
+    nodes = r.ns.ops.at_nodes(v, r.ns.ops.offsets)
+    assert np.array_equal(snap["speed"], np.sqrt(np.sum(nodes * nodes, axis=0)))

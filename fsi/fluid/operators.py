@@ -98,6 +98,25 @@ class _Operators:
         convention as ``fsi.ib.Markers.offsets``."""
         return 0.5 * np.eye(self.dim) if self.staggered else np.zeros((self.dim, self.dim))
 
+    def vorticity_offsets(self) -> np.ndarray:
+        """(components, dim): the offsets (in h) of :meth:`vorticity`'s points, one row a
+        component (one row in 2D): zero (collocated), or the cell edges' (staggered)."""
+        rows = 1 if self.dim == 2 else 3
+        if not self.staggered:
+            return np.zeros((rows, self.dim))
+        return np.full((1, 2), 0.5) if self.dim == 2 else 0.5 * (1 - np.eye(3))
+
+    def at_nodes(self, u, offsets) -> np.ndarray:
+        """u (components, n, ..., n), component c at (m + offsets[c]) h, averaged to the nodes
+        m h (a new array; the identity where an offset is 0): along each axis j with offset
+        1/2, u(m h) = (u[m - e_j] + u[m]) / 2. What output files (point data on the nodes)
+        and node-based plots need of a staggered field."""
+        u = np.array(u, dtype=np.float64)
+        for c, off in enumerate(np.asarray(offsets)):
+            for j in np.flatnonzero(off):
+                u[c] = 0.5 * (u[c] + np.roll(u[c], 1, axis=j))
+        return u
+
     def velocity_coordinates(self) -> np.ndarray:
         """(dim, dim, n, ..., n): [i] are the coordinates of velocity component i's points."""
         x = self.grid.coordinates()

@@ -13,7 +13,7 @@ from fsi.solid.solver import cauchy_stress, von_mises
 
 
 class _Fields:
-    """Displacement on the mesh's P1 nodes, Cauchy stress and von Mises per cell.
+    """Displacement on the mesh's P1 nodes, Cauchy stress (3x3) and von Mises per cell.
 
     P1 and DG0 because XDMF writes only fields matching the mesh geometry (or cell
     data) at both dolfinx versions; the expressions are compiled once.
@@ -24,25 +24,20 @@ class _Fields:
         self.solid = solid
         self.u1 = fem.Function(compat.function_space(msh, "Lagrange", 1, (dim,)),
                                name="displacement")
-        W = compat.function_space(msh, "DG", 0, (dim, dim))
+        # The whole 3x3 stress also in 2D: plane strain has sigma_zz != 0, which von Mises
+        # (and a pressure) computed from the file need.
+        W = compat.function_space(msh, "DG", 0, (3, 3))
         S = compat.function_space(msh, "DG", 0)
         self.sigma = fem.Function(W, name="cauchy_stress")
         self.vm = fem.Function(S, name="von_mises")
         sig3 = cauchy_stress(solid.material, solid.u)
-        sig = sig3 if dim == 3 else ufl_block(sig3)
-        self._sig = compat.expression(sig, compat.interpolation_points(W))
+        self._sig = compat.expression(sig3, compat.interpolation_points(W))
         self._vm = compat.expression(von_mises(sig3), compat.interpolation_points(S))
 
     def update(self):
         self.u1.interpolate(self.solid.u)
         self.sigma.interpolate(self._sig)
         self.vm.interpolate(self._vm)
-
-
-def ufl_block(sigma3):
-    import ufl
-
-    return ufl.as_matrix([[sigma3[0, 0], sigma3[0, 1]], [sigma3[1, 0], sigma3[1, 1]]])
 
 
 def _fields(solid):
