@@ -46,7 +46,7 @@ class Interrupted(FsiError):
 KERNEL_DT_FACTOR = {
     ("collocated", "peskin4"): 1.0,
     ("collocated", "bao6"): 1.0,
-    ("staggered", "peskin4"): 0.89,
+    ("staggered", "peskin4"): 0.88,
     ("staggered", "cbs43"): 0.74,
     ("staggered", "cbs54"): 0.81,
     ("staggered", "cbs65"): 0.84,
@@ -89,6 +89,11 @@ def stable_dt(case: cfg.Case) -> float:
     the smallest over the four columns of s_pass(kernel) / s_pass(collocated, peskin4),
     rounded down, at most 1: with the default safety 0.6 every kernel keeps at least the
     seed scheme's margin (2.7x at n = 128 seed) in each of them.
+
+    The table predates facet sampling (ib.sample_spacing, default 0.75 h since): with it,
+    collocated peskin4 at n = 64 seed passes 3.25 and fails 3.375, and at n = 128 seed still
+    1.625 / 1.75 (re-measured), so the 2.7x margin stands and the n = 64 ratios err on the safe
+    side.
     """
     fl, so = case.fluid, case.solid
     k = kernel_dt_factor(fl.scheme, case.ib.kernel)
