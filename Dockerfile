@@ -1,6 +1,6 @@
 # fsi in a container: a thin wrapper around scripts/setup.sh (the README's set-up).
 #   docker build -t fsi .
-#   docker run --rm fsi mpirun -n 2 fsi run CASE            (or: fsi study collagen -o results/collagen)
+#   docker run --rm fsi mpirun -n 2 fsi run CASE.toml -o out   (or: fsi study collagen -o results/collagen)
 #   docker run --rm -v "$PWD/results:/fsi/results" fsi fsi study collagen -o results/collagen
 #   docker run --rm fsi make test
 # Base: Debian 12 (bookworm, dolfinx 0.5.2), the release CI tests on; pinned to the dated

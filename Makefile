@@ -12,13 +12,14 @@ setup:
 demo: setup
 	$(VENV)/bin/fsi study collagen -o $(OUT)/collagen
 
-test: setup test-serial test-mpi
+test: test-serial test-mpi
 
-test-serial:
+# Each needs the set-up (also under make -j, where prerequisites run side by side).
+test-serial: setup
 	$(PY) -m pytest -q --color=no tests
 
 # The MPI tests again on two real ranks (each rank runs pytest; rank 0 reports).
-test-mpi:
+test-mpi: setup
 	$(MPIRUN) -n 2 $(PY) -m pytest -q --color=no -m "mpi and not slow" -p no:cacheprovider tests
 
 test-full: setup

@@ -13,12 +13,16 @@
 import os
 import tempfile
 
+from mpi4py import MPI
+
 from fsi import config as cfg
 from fsi.io import read_series
 from fsi.runner import run_case
 
 quick = os.environ.get("FSI_DEMO_QUICK") == "1"
-out = os.environ.get("FSI_DEMO_OUT") or tempfile.mkdtemp(prefix="fsi-ball-")
+# One folder for all ranks (under mpirun): rank 0 makes it and tells the others.
+comm = MPI.COMM_WORLD
+out = os.environ.get("FSI_DEMO_OUT") or comm.bcast(tempfile.mkdtemp(prefix="fsi-ball-") if comm.rank == 0 else None)
 # -
 
 # ## The case
@@ -43,9 +47,7 @@ summary = run_case(case, out)
 # The strain energy flows into the fluid's kinetic energy and back, and is lost to viscosity.
 
 # +
-from mpi4py import MPI  # noqa: E402
-
-if MPI.COMM_WORLD.rank == 0:
+if comm.rank == 0:
     s = read_series(f"{out}/series.csv")
     print(f"{summary['markers']} markers, {summary['steps']} steps: E/E0 at the end {s['energy_ratio'][-1]:.4f}, "
           f"energy budget error {abs(s['budget_error']).max():.2e}")

@@ -20,12 +20,16 @@
 import os
 import tempfile
 
+from mpi4py import MPI
+
 from fsi.runner import run_case
 from fsi.studies import collagen
 from fsi.studies.batch import summary_table
 
 quick = os.environ.get("FSI_DEMO_QUICK") == "1"
-out = os.environ.get("FSI_DEMO_OUT") or tempfile.mkdtemp(prefix="fsi-collagen-")
+# One folder for all ranks (under mpirun): rank 0 makes it and tells the others.
+comm = MPI.COMM_WORLD
+out = os.environ.get("FSI_DEMO_OUT") or comm.bcast(tempfile.mkdtemp(prefix="fsi-collagen-") if comm.rank == 0 else None)
 # -
 
 # ## The cases
@@ -46,9 +50,7 @@ summaries = [run_case(c, f"{out}/{c.name}") for c in cases]
 # Stiffer fibrils oscillate faster: the period scales like $r\sqrt{\rho/E}$.
 
 # +
-from mpi4py import MPI  # noqa: E402
-
-if MPI.COMM_WORLD.rank == 0:
+if comm.rank == 0:
     print(summary_table(summaries))
     print(f"output in {out}")
 # -

@@ -20,6 +20,7 @@ import os
 import tempfile
 
 import numpy as np
+from mpi4py import MPI
 
 from fsi import config as cfg
 from fsi.io import read_series
@@ -41,7 +42,9 @@ case = cfg.case_from_dict({
     "time": {"t_end": 0.05 if quick else 0.55},
     "output": {"fields": False, "snapshot_times": [], "progress_seconds": 5.0},
 })
-out = os.environ.get("FSI_DEMO_OUT") or tempfile.mkdtemp(prefix="fsi-membrane-")
+# One folder for all ranks (under mpirun): rank 0 makes it and tells the others.
+comm = MPI.COMM_WORLD
+out = os.environ.get("FSI_DEMO_OUT") or comm.bcast(tempfile.mkdtemp(prefix="fsi-membrane-") if comm.rank == 0 else None)
 summary = run_case(case, out)
 # -
 
@@ -51,10 +54,12 @@ summary = run_case(case, out)
 # (the boundary's quadrupole) measures how round it has become.
 
 # +
-series = read_series(f"{out}/series.csv")
-radius = math.sqrt(series["area"][-1] / math.pi)
-print(f"t = {series['t'][-1]:.3f}: mean radius {radius:.5f} (area-preserving value 0.25), "
-      f"shape mode {series['shape'][-1]:+.4f} (started at {series['shape'][0]:+.4f})")
-print(f"power identity: max |P_structure + P_fluid| / max |P| = "
-      f"{np.max(np.abs(series['power_structure'] + series['power_fluid'])) / np.max(np.abs(series['power_fluid'])):.1e}")
+if comm.rank == 0:  # rank 0 writes the series (and reads it here)
+    series = read_series(f"{out}/series.csv")
+    radius = math.sqrt(series["area"][-1] / math.pi)
+    print(f"t = {series['t'][-1]:.3f}: mean radius {radius:.5f} (area-preserving value 0.25), "
+          f"shape mode {series['shape'][-1]:+.4f} (started at {series['shape'][0]:+.4f})")
+    power = np.abs(series["power_structure"] + series["power_fluid"])
+    print(f"power identity: max |P_structure + P_fluid| / max |P| = "
+          f"{np.max(power) / np.max(np.abs(series['power_fluid'])):.1e}")
 # -
