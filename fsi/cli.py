@@ -133,8 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one case file",
                        epilog="PETSc options of the solid's Newton solver may stand anywhere on the line, e.g. "
                               "-solid_pc_type lu or -solid_snes_monitor (fsi study passes them to its cases "
-                              "too); an option's value is the next word unless that is an option itself or a "
-                              ".toml file")
+                              "too); an option's value is the next word unless that is an option itself or an "
+                              "existing file")
     r.add_argument("case", help="a TOML case file")
     where = r.add_mutually_exclusive_group(required=True)
     where.add_argument("-o", "--output", help="output directory")

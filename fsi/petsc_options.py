@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import os
+
 
 def _is_value(word: str) -> bool:
-    # Not "-x..." (a negative number is a value), and not a case file: no PETSc option takes a
-    # TOML file, so a flag right before the case file (-solid_snes_monitor case.toml) stays a flag.
-    return not _is_option(word) and not word.endswith(".toml")
+    # Not "-x..." (a negative number is a value), and not an existing file: PETSc's values name
+    # files inside viewer strings (ascii:mon.txt), never bare, so a flag right before the case
+    # file (-solid_snes_monitor case.toml) stays a flag.
+    return not _is_option(word) and not os.path.isfile(word)
 
 
 def _is_option(word: str) -> bool:
@@ -20,7 +23,7 @@ def _is_option(word: str) -> bool:
 
 def split(words, prefix: str) -> tuple[list[tuple[str, str | None]], list[str]]:
     """([(key, value or None)], the other words): each ``-<prefix>key`` (no "=") takes the next
-    word as its value unless that word is an option itself or ends in ``.toml`` (a case file);
+    word as its value unless that word is an option itself or an existing file (the case file);
     keys are returned without the dash."""
     words = list(words)
     pairs, rest, i = [], [], 0

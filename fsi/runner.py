@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import signal
 import sys
 import time
@@ -190,7 +191,7 @@ class Run:
         self.rank = self.comm.rank
         fl = case.fluid
         self.dt = time_step(case)
-        self.n_steps = int(math.ceil(case.time.t_end / self.dt - 1e-9))
+        self.n_steps = self.steps_to_end = int(math.ceil(case.time.t_end / self.dt - 1e-9))
         if case.time.max_steps:
             self.n_steps = min(self.n_steps, case.time.max_steps)
         if resume and not (self.out / checkpoint.NAME).exists():
@@ -203,8 +204,6 @@ class Run:
                 self.out.mkdir(parents=True, exist_ok=True)
             except (FileExistsError, NotADirectoryError):
                 raise FsiError(f"-o {self.out}: not a folder (a file of that name exists)") from None
-            if not resume:
-                _clear_outputs(self.out)
             (self.out / "case.toml").write_text(cfg.dumps(case))
         self.wall0 = time.perf_counter()
         self.grid = PeriodicGrid(fl.n, fl.length, fl.dim)
@@ -248,6 +247,8 @@ class Run:
         if resume:
             self._resume(*resumed)
         else:
+            if self.rank == 0:  # the set-up has succeeded: this run replaces an earlier one's output
+                _clear_outputs(self.out)
             self._start(X0)
 
     # -- state -------------------------------------------------------------------------
@@ -462,11 +463,14 @@ class Run:
         # Snapshots asked for between the last step's midpoint and the run's end (t_end itself,
         # often) show that step, at its midpoint time, as every snapshot does (the solid is
         # solved there).
+        # Only at t_end: a run cut short by time.max_steps leaves them to the steps its resume
+        # takes (as the uninterrupted run does).
         end = s.t * (1 + 1e-12)
-        if last is not None and self.pending_snaps and self.pending_snaps[0] <= end:
-            self._snapshot(*last)
-            self.pending_snaps = [t for t in self.pending_snaps if t > end]
-        self.snapped_until = max(self.snapped_until, end)
+        if s.step_index >= self.steps_to_end:
+            if last is not None and self.pending_snaps and self.pending_snaps[0] <= end:
+                self._snapshot(*last)
+                self.pending_snaps = [t for t in self.pending_snaps if t > end]
+            self.snapped_until = max(self.snapped_until, end)
         self.write_checkpoint()
         progress.update(s.step_index, s.t, t_start, ratio, force=True)
         return self._summary()
@@ -492,13 +496,13 @@ class Run:
 # What a run writes in its folder (run.log is fsi study's): a fresh run removes an earlier
 # run's, whose checkpoint a --resume would take up and whose snapshots and summary would be
 # read as the new run's.
-_OUTPUTS = ("checkpoint.npz", "checkpoint.npz.tmp", "summary.toml", "series.csv", "fluid.pvd",
-            "snapshot_*.npz", "fields/fluid_*.vti", "fields/solid_*.xdmf", "fields/solid_*.h5")
+_OUTPUTS = re.compile(r"(checkpoint\.npz(\.tmp)?|summary\.toml|series\.csv|fluid\.pvd|snapshot_\d{3,}\.npz"
+                      r"|fields/(fluid_\d{3,}\.vti|solid_\d{3,}\.(xdmf|h5)))")
 
 
 def _clear_outputs(out: Path):
-    for pattern in _OUTPUTS:
-        for path in out.glob(pattern):
+    for path in [*out.glob("*"), *out.glob("fields/*")]:
+        if path.is_file() and _OUTPUTS.fullmatch(path.relative_to(out).as_posix()):
             path.unlink()
 
 

@@ -105,13 +105,17 @@ def test_study_quick_draws_both_figures(tmp_path):
     assert missing.returncode == 2 and "no such folder" in missing.stderr and "Traceback" not in missing.stderr
 
 
-def test_petsc_option_words_split_by_one_rule():
-    """The CLI and the solid read PETSc options from command-line words alike (fsi.petsc_options)."""
+def test_petsc_option_words_split_by_one_rule(tmp_path):
+    """The CLI and the solid read PETSc options from command-line words alike (fsi.petsc_options):
+    a value is the next word unless it is an option or an existing file (a case file)."""
     from fsi import petsc_options
 
+    case = tmp_path / "my.cfg"
+    case.write_text("")
     words = ["-solid_pc_type", "lu", "-solid_snes_monitor", "-solid_damping", "-0.5", "case.toml",
-             "--bogus", "-solid_x=1", "-other_y", "2", "-solid_flag", "my.toml", "-solid_last"]
+             "--bogus", "-solid_x=1", "-other_y", "2", "-solid_flag", str(case), "-solid_view", "ascii:v.toml",
+             "-solid_last"]
     pairs, rest = petsc_options.split(words, "solid_")
     assert pairs == [("solid_pc_type", "lu"), ("solid_snes_monitor", None), ("solid_damping", "-0.5"),
-                     ("solid_flag", None), ("solid_last", None)]
-    assert rest == ["case.toml", "--bogus", "-solid_x=1", "-other_y", "2", "my.toml"]
+                     ("solid_flag", None), ("solid_view", "ascii:v.toml"), ("solid_last", None)]
+    assert rest == ["case.toml", "--bogus", "-solid_x=1", "-other_y", "2", str(case)]

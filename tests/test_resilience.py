@@ -240,6 +240,13 @@ def test_solid_state_round_trip_is_bitwise():
         np.testing.assert_array_equal(b.state(), a.state())
     with pytest.raises(ConfigError, match="does not fit this solid"):
         b.set_state(a.state()[:-1])
+    # A state of fsi before the dead loads were part of it (a 9-number header, no loads) still
+    # restores, to the same next solve.
+    c, _ = build_structure(case)
+    state = a.state()
+    c.set_state(np.concatenate([state[1:10], state[11:]]))  # its layout: no layout code, no loads
+    X = X + 1e-4 * rng.standard_normal(X.shape) * (X - 0.5)
+    np.testing.assert_array_equal(c.forces(X), a.forces(X))
 
 
 # -- stability guards -----------------------------------------------------------------------------
@@ -481,16 +488,23 @@ def test_resume_keeps_the_fields_already_written(tmp_path):
 
 def test_fresh_run_clears_an_earlier_runs_output(tmp_path):
     """A fresh run in a used folder leaves nothing of the earlier run: its checkpoint would be
-    resumed from (splicing two runs' series), its snapshots and summary read as the new run's."""
+    resumed from (splicing two runs' series), its snapshots and summary read as the new run's.
+    Only once its set-up has succeeded (a refused run changes nothing), and only the files a run
+    writes (a user's own beside them stay)."""
     out = tmp_path / "out"
     run_case(membrane_case("time.t_end=0.05", "output.checkpoint_every=2",
                            "output.snapshot_times=[0.0, 0.01, 0.02, 0.03]"), out)
     assert len(list(out.glob("snapshot_*.npz"))) == 4 and (out / "checkpoint.npz").exists()
+    (out / "snapshot_mine.npz").write_text("a user's")
+    before = sorted(p.name for p in out.iterdir())
+    with pytest.raises(SolidSolveError):  # refused in its set-up: no equilibrium
+        Run(collagen_case("solid.compression=0.9"), out)
+    assert sorted(p.name for p in out.iterdir()) == before
     # A fresh run stopped before its first checkpoint (as a kill would stop it).
     longer = membrane_case("time.t_end=0.5", "output.checkpoint_every=1000", "output.snapshot_times=[0.0, 0.01]")
     run = Run(longer, out)
     assert not (out / "checkpoint.npz").exists() and not (out / "summary.toml").exists()
-    assert sorted(p.name for p in out.glob("snapshot_*.npz")) == ["snapshot_000.npz"]
+    assert sorted(p.name for p in out.glob("snapshot_*.npz")) == ["snapshot_000.npz", "snapshot_mine.npz"]
     run.series.close()
     with pytest.raises(FsiError, match="no checkpoint.npz there"):
         run_case(longer, out, resume=True)
@@ -517,6 +531,21 @@ def test_snapshot_at_t_end_is_written_once(tmp_path):
              resume=True)
     times = [float(np.load(p)["t"]) for p in sorted(out.glob("snapshot_*.npz"))]
     assert times == [pytest.approx(0.018), pytest.approx(0.038)]
+
+
+@pytest.mark.parametrize("snaps", ["[0.02]", "[0.019, 0.0205]", "[0.0199, 0.04]"])
+def test_a_run_cut_by_max_steps_resumes_to_the_same_snapshots(tmp_path, snaps):
+    """time.max_steps ends a run before t_end: a request after its last midpoint is left to the
+    resume, which takes it where the uninterrupted run does."""
+    common = ["time.dt=0.004", "time.t_end=0.04", f"output.snapshot_times={snaps}"]
+    run_case(membrane_case(*common), tmp_path / "whole")
+    run_case(membrane_case(*common, "time.max_steps=5"), tmp_path / "cut")
+    run_case(membrane_case(*common), tmp_path / "cut", resume=True)
+    whole, cut = (sorted((tmp_path / d).glob("snapshot_*.npz")) for d in ("whole", "cut"))
+    assert [p.name for p in whole] == [p.name for p in cut]
+    for a, b in zip(whole, cut):
+        with np.load(a) as za, np.load(b) as zb:
+            assert all(np.array_equal(za[k], zb[k]) for k in za.files)
 
 
 def test_non_finite_forces_stop_with_step_time_and_checkpoint(tmp_path):

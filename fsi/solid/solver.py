@@ -663,7 +663,9 @@ class QuasiStaticSolid:
     # solutions and their residuals (the predictor's), and with reuse_jacobian the state the
     # lagged tangent was assembled at (set_state assembles it there again: the same matrix, so
     # the same factors). After a header:
-    _HEADER = 10  # n_u, n_b, n_g, n_history, has_b, has_jac, jac_ready, stale, extra_its, n_loads
+    # -2 (this layout), n_u, n_b, n_g, n_history, has_b, has_jac, jac_ready, stale, extra_its,
+    # n_loads; fsi before the loads were state wrote the 9 from n_u to extra_its.
+    _HEADER, _LAYOUT = 11, -2
 
     def state(self):
         """This rank's whole solver state as one flat float array (for checkpoints): equal
@@ -674,7 +676,7 @@ class QuasiStaticSolid:
         traction, body = self._loads()
         loads = [np.ravel(t) for t in traction] + ([] if body is None else [np.ravel(body)])
         n_loads = sum(x.size for x in loads)
-        head = [n_u, b.size, g.size, len(self._history), self._cached_b is not None, jac.size > 0,
+        head = [self._LAYOUT, n_u, b.size, g.size, len(self._history), self._cached_b is not None, jac.size > 0,
                 self._jac_ready, self._stale, self._extra_its, n_loads]
         parts = [np.array(head, dtype=float), self.u.x.array, b, g, jac]
         for g_past, u_past, b_past in self._history:
@@ -691,13 +693,18 @@ class QuasiStaticSolid:
         # Checked on every rank, then agreed: a rank that raised alone would leave the others
         # waiting in the collectives below.
         bare = a.size == n_u
-        head = (np.nan_to_num(a[: self._HEADER], nan=-1, posinf=-1, neginf=-1).astype(np.int64)
-                if a.size >= self._HEADER else np.zeros(self._HEADER, int))
+        # This layout, or that of fsi before the loads were part of the state (a 9-number
+        # header from n_u on, no loads: the solid's current loads stay).
+        current = a.size > 0 and a[0] == self._LAYOUT
+        header, stored_loads = (self._HEADER, n_loads) if current else (self._HEADER - 2, 0)
+        head = (np.nan_to_num(a[header - 9 - current: header], nan=-1, posinf=-1, neginf=-1).astype(np.int64)
+                if a.size >= header else np.zeros(9 + current, int))
         n_b, n_hist, has_b, has_jac = int(head[1]), int(head[3]), bool(head[4]), bool(head[5])
-        size = self._HEADER + n_u * (1 + has_jac) + n_b + M + n_hist * (M + n_u + n_res) + n_loads
+        size = header + n_u * (1 + has_jac) + n_b + M + n_hist * (M + n_u + n_res) + stored_loads
+        fits = (head[0] == n_u and n_b in (0, n_res) and head[2] == M and 0 <= n_hist <= len(self._EXTRAPOLATE)
+                and a.size == size and (not current or head[9] == n_loads))
         error = None
-        if not bare and (head[0] != n_u or n_b not in (0, n_res) or head[2] != M or head[9] != n_loads or not (
-                0 <= n_hist <= len(self._EXTRAPOLATE)) or a.size != size):
+        if not bare and not fits:
             error = (f"a solid state of size {a.size} does not fit this solid ({n_u} dofs on this rank, "
                      f"{self.num_boundary_dofs} boundary points): another mesh or rank count?")
         elif not np.all(np.isfinite(a)):
@@ -708,7 +715,7 @@ class QuasiStaticSolid:
             self._g_full = self.boundary_displacement()
             self._jac_ready = False
             return
-        pos = self._HEADER
+        pos = header
 
         def take(n):
             nonlocal pos
@@ -718,10 +725,11 @@ class QuasiStaticSolid:
         u, b, g = take(n_u), take(n_b), take(M).reshape(-1, self.dim)
         jac = take(n_u) if has_jac else None
         history = [(take(M).reshape(-1, self.dim), take(n_u), take(n_res)) for _ in range(n_hist)]
-        loads = take(n_loads)
-        sizes = np.cumsum([c.value.size for c in self._traction.values()])
-        self._set_load_values((np.split(loads[: sizes[-1] if len(sizes) else 0], sizes[:-1]),
-                               None if self._body is None else loads[loads.size - self.dim:]))
+        if stored_loads:
+            loads = take(stored_loads)
+            sizes = np.cumsum([c.value.size for c in self._traction.values()])
+            self._set_load_values((np.split(loads[: sizes[-1] if len(sizes) else 0], sizes[:-1]),
+                                   None if self._body is None else loads[loads.size - self.dim:]))
         if has_jac:  # the lagged tangent, assembled where it was
             self.u.x.array[:] = jac
             self._x.stateIncrease()
