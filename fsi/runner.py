@@ -131,7 +131,7 @@ def build_structure(case: cfg.Case, comm=None):
     elif so.shape == "cylinder":
         mesh = fe.cylinder_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm)
     else:
-        mesh = fe.load_mesh(so.mesh_file, comm=comm, spacing=spacing)  # a .geo's unit sizes x spacing
+        mesh = fe.load_mesh(so.mesh_file, comm=comm, spacing=spacing)  # a .geo meshed at spacing
     material = fe.make_material(so.material, E=so.E, nu=so.nu)
     solid = fe.QuasiStaticSolid(mesh, material, degree=so.degree, reuse_jacobian=so.reuse_jacobian,
                                 rtol=so.newton_rtol)

@@ -1,6 +1,6 @@
 // Cook's membrane (Cook 1974): a tapered panel clamped on the left (tag 1),
 // sheared on the right (tag 3). Sizes are 1 here; load_mesh(..., spacing=h)
-// scales them through Mesh.MeshSizeFactor. Edges: 1 left, 2 bottom, 3 right, 4 top.
+// meshes it uniformly at h instead. Edges: 1 left, 2 bottom, 3 right, 4 top.
 Point(1) = {0, 0, 0, 1};
 Point(2) = {48, 44, 0, 1};
 Point(3) = {48, 60, 0, 1};

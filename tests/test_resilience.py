@@ -565,9 +565,9 @@ def test_output_folder_that_is_a_file_is_refused(tmp_path):
 
 
 def test_geo_mesh_is_scaled_and_a_coarse_one_refused_without_sampling(tmp_path):
-    """shape = "mesh" (here a square): a .geo's sizes are multiplied by solid.spacing x h (unscaled, its unit
-    size would be 1 cm = 32 h here); a boundary coarser than h with no facet sampling would
-    leak: refused, naming the keys."""
+    """shape = "mesh" (here a square): a .geo is meshed at solid.spacing x h, whatever its own
+    point sizes (1 cm = 32 h here; gmsh caps them at the square's diagonal); a boundary coarser
+    than h with no facet sampling would leak: refused, naming the keys."""
     def geo(size):
         path = tmp_path / f"disk{size}.geo"
         corners = [(0.35, 0.35), (0.65, 0.35), (0.65, 0.65), (0.35, 0.65)]  # a square, sizes `size`
@@ -582,7 +582,7 @@ def test_geo_mesh_is_scaled_and_a_coarse_one_refused_without_sampling(tmp_path):
         run = Run(collagen_case(*geo(1), f"solid.spacing={spacing}"), tmp_path / f"s{spacing}")
         widest.append(np.max(run._gaps(run.structure.reference_positions)) / run.grid.h)
         run.series.close()
-    assert widest[1] < 1 and widest[1] / widest[0] == pytest.approx(2, rel=0.1)
+    assert widest == [pytest.approx(0.5, rel=0.05), pytest.approx(1.0, rel=0.05)]
     # A .msh keeps its own sizes: this one's boundary is 0.1 cm = 3.2 h coarse.
     import gmsh
 

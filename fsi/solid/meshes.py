@@ -229,8 +229,10 @@ def cylinder_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, length=1.0, axis=(0, 0, 1)
 
 def load_mesh(path, comm=None, gdim=None, spacing=None):
     """A mesh from a file: gmsh ``.msh`` (physical groups become tags), a gmsh ``.geo``
-    (meshed here; ``spacing`` scales its sizes through Mesh.MeshSizeFactor), or any
-    format meshio reads (converted to .msh; its ``gmsh:physical`` data become tags).
+    (meshed here; with ``spacing``, uniformly at that size, its own point sizes overridden:
+    gmsh caps point sizes at the model's bounding-box diagonal, so a scale factor on them
+    would not scale a small geometry's mesh), or any format meshio reads (converted to
+    .msh; its ``gmsh:physical`` data become tags).
 
     ``gdim`` defaults to 2 when every node has z = 0, else 3.
     """
@@ -253,7 +255,8 @@ def load_mesh(path, comm=None, gdim=None, spacing=None):
             gmsh.open(path)
             if ext == ".geo":
                 if spacing is not None:
-                    gmsh.option.setNumber("Mesh.MeshSizeFactor", spacing)
+                    gmsh.option.setNumber("Mesh.MeshSizeMin", spacing)
+                    gmsh.option.setNumber("Mesh.MeshSizeMax", spacing)
                 gmsh.model.mesh.generate(gmsh.model.getDimension())
         else:
             import meshio
