@@ -80,3 +80,33 @@ for F in results.values():
     assert np.abs(F.sum(axis=0)).max() <= 1e-8 * np.abs(F).max()
 assert ratio > 1.0
 # -
+
+# ## The same energy in a coupled run
+#
+# `run_case` takes the material in place of the case's `solid.material`: the Gent disk,
+# pre-squeezed, relaxing in water (the collagen study's case I otherwise). The case's
+# `solid.E`, `solid.nu` set the automatic time step (the wave speed): for Gent they are its
+# small-strain values. What the solid gives, the fluid receives, every step.
+
+# +
+import tempfile  # noqa: E402
+
+from fsi import config as cfg  # noqa: E402
+from fsi.io import read_series  # noqa: E402
+from fsi.runner import run_case  # noqa: E402
+from fsi.studies import collagen  # noqa: E402
+
+comm = MPI.COMM_WORLD
+out = os.environ.get("FSI_DEMO_OUT") or comm.bcast(tempfile.mkdtemp(prefix="fsi-gent-") if rank0 else None)
+data = collagen.case_data(collagen.TABLE1[0])
+data["fluid"]["n"] = 32 if quick else 128
+data["time"]["t_end"] = 2e-5 if quick else 0.3e-3
+data["output"] = {"fields": False, "snapshot_times": []}
+summary = run_case(cfg.case_from_dict(data), f"{out}/gent", material=materials["gent"])
+if rank0:
+    s = read_series(f"{out}/gent/series.csv")
+    power = np.max(np.abs(s["power_structure"] + s["power_fluid"])) / np.max(np.abs(s["power_fluid"]))
+    print(f"coupled Gent disk: {summary['steps']} steps, E/E0 at the end {s['energy_ratio'][-1]:.4f}, "
+          f"power identity to {power:.1e}")
+    assert power < 1e-10
+# -

@@ -109,8 +109,9 @@ def time_step(case: cfg.Case) -> float:
     return case.time.safety * stable_dt(case) if case.time.dt == "auto" else case.time.dt
 
 
-def build_structure(case: cfg.Case, comm=None):
-    """The structure and its initial marker positions."""
+def build_structure(case: cfg.Case, comm=None, material=None):
+    """The structure and its initial marker positions; ``material`` (an fsi.solid Material, e.g.
+    a user's own energy) replaces the case's solid.material (and its E, nu) in the FE solid."""
     so, fl = case.solid, case.fluid
     if so.kind == "membrane":
         markers = max(3, int(math.ceil(math.pi * sum(so.semi_axes) / (so.spacing * fl.h))))
@@ -132,7 +133,7 @@ def build_structure(case: cfg.Case, comm=None):
         mesh = fe.cylinder_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm)
     else:
         mesh = fe.load_mesh(so.mesh_file, comm=comm, spacing=spacing)  # a .geo meshed at spacing
-    material = fe.make_material(so.material, E=so.E, nu=so.nu)
+    material = material if material is not None else fe.make_material(so.material, E=so.E, nu=so.nu)
     solid = fe.QuasiStaticSolid(mesh, material, degree=so.degree, reuse_jacobian=so.reuse_jacobian,
                                 rtol=so.newton_rtol)
     structure = FESolid(solid)
@@ -183,10 +184,13 @@ class Run:
     """One case in one output folder: ``Run(case, out).execute()``; ``resume=True`` continues
     from the folder's checkpoint."""
 
-    def __init__(self, case: cfg.Case, outdir, comm=None, resume: bool = False):
+    def __init__(self, case: cfg.Case, outdir, comm=None, resume: bool = False, material=None):
         from mpi4py import MPI
 
-        self.case, self.out = case, Path(outdir)
+        if material is not None and (case.solid.kind != "fe" or not hasattr(material, "psi")):
+            raise ConfigError(f"material = {material!r}: an fsi.solid Material for an FE solid (solid.kind = "
+                              f"\"fe\") is required, got solid.kind = {case.solid.kind!r}")
+        self.case, self.out, self.material = case, Path(outdir), material
         self.comm = comm or MPI.COMM_WORLD
         self.rank = self.comm.rank
         fl = case.fluid
@@ -215,7 +219,7 @@ class Run:
         else:
             self.ns = NavierStokes(self.grid, fl.density, fl.viscosity, scheme=fl.scheme, threads=fl.threads)
         self.distributed = self.comm.size > 1
-        self.structure, X0 = build_structure(case, self.comm)
+        self.structure, X0 = build_structure(case, self.comm, material)
         self.centre = case.solid.centre
         self.pairs = neighbour_pairs(self.structure.reference_positions)
         coarse = float(np.max(self._gaps(self.structure.reference_positions), initial=0.0)) / self.grid.h
@@ -266,7 +270,7 @@ class Run:
     def _resumable(self):
         """The checkpoint's (structure state, the rest), if this run may resume from it."""
         mine, st = checkpoint.read(self.out, self.comm)
-        then, now = str(st.get("case", "")), _physics(self.case)
+        then, now = str(st.get("case", "")), _physics(self.case, self.material)
         if then and then != now:
             old, new = (dict(line.split(" = ", 1) for line in x.splitlines() if " = " in line) for x in (then, now))
             diff = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
@@ -304,7 +308,7 @@ class Run:
                          dissipated=self.dissipated, rows=self.rows, snapshots=self.snapshots, E0=self.E0,
                          A0=self.A0, snapshot_times=np.array(self.snap_times, dtype=float),
                          snapped_until=self.snapped_until,
-                         case=_physics(self.case))
+                         case=_physics(self.case, self.material))
 
     # -- output ------------------------------------------------------------------------
     def _global(self, x):
@@ -506,11 +510,14 @@ def _clear_outputs(out: Path):
             path.unlink()
 
 
-def _physics(case: cfg.Case) -> str:
+def _physics(case: cfg.Case, material=None) -> str:
     """The case's values that a resumed run must share with the checkpoint's (all but the run's
-    length and its output), as ``section.key = value`` lines."""
+    length and its output), as ``section.key = value`` lines; a material of the caller's own is
+    named in solid.material's place."""
     d = cfg.case_to_dict(case)
     d.pop("output")
+    if material is not None:
+        d["solid"]["material"] = f"{type(material).__name__}({getattr(material, 'name', '')})"
     d["time"] = {k: v for k, v in d["time"].items() if k not in ("t_end", "max_steps")}
     return "\n".join(f"{sec}.{k} = {cfg._toml_value(v)}" for sec, vals in d.items() if isinstance(vals, dict)
                      for k, v in vals.items())
@@ -522,6 +529,9 @@ def _max_op():
     return MPI.MAX
 
 
-def run_case(case: cfg.Case, outdir, comm=None, resume: bool = False) -> dict:
-    """Run (or with ``resume``, continue) a case in ``outdir``; returns the summary."""
-    return Run(case, outdir, comm, resume=resume).execute()
+def run_case(case: cfg.Case, outdir, comm=None, resume: bool = False, material=None) -> dict:
+    """Run (or with ``resume``, continue) a case in ``outdir``; returns the summary. ``material``:
+    an fsi.solid Material of your own (e.g. ``Material(psi=my_energy, name="mine")``) for the FE
+    solid instead of the case's solid.material; solid.E and solid.nu then only set the auto
+    time step (the solid's wave speed sqrt(E / rho)): give its small-strain values there."""
+    return Run(case, outdir, comm, resume=resume, material=material).execute()

@@ -141,3 +141,21 @@ def test_bad_sample_spacing_raises_at_construction(spacing):
     with pytest.raises(ValueError, match="sample_spacing must be"):
         CoupledSolver(NavierStokes(grid, 1.0, 0.01), SpringMembrane.ellipse((0.5, 0.5), (0.3, 0.2), 40, 1.0),
                       "peskin4", sample_spacing=spacing)
+
+
+def test_a_users_material_runs_coupled(tmp_path):
+    """run_case(material=...): the FE solid takes the caller's Material instead of the case's
+    solid.material. The built-in Neo-Hookean's own energy, given as a user's, runs the same
+    series bitwise; a resume with another material is refused."""
+    from fsi.errors import FsiError
+    from fsi.solid import Material, NeoHookean
+
+    case = collagen_case(n=32, t_end=3e-5)
+    builtin = NeoHookean(E=case.solid.E, nu=case.solid.nu)
+    mine = Material(psi=builtin.psi, name="mine", modulus=builtin.mu)
+    run_case(case, tmp_path / "builtin")
+    run_case(case, tmp_path / "mine", material=mine)
+    a, b = (read_series(tmp_path / d / "series.csv") for d in ("builtin", "mine"))
+    assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
+    with pytest.raises(FsiError, match=r"another case \(solid\.material differ"):
+        run_case(case, tmp_path / "mine", resume=True)

@@ -525,3 +525,49 @@ def test_snes_max_it_option_is_the_solids_max_iterations():
     assert solid.max_iterations == 1
     with pytest.raises(SolidSolveError, match="DIVERGED_MAX_IT"):
         solid.solve(0.2 * (solid.boundary_points - 0.5) ** 2)
+
+
+def _gent_readme(F, mu=1.0e6, Jm=50.0, kappa=5.0e6):  # the README's snippet
+    J = ufl.det(F)
+    I1 = ufl.tr(F.T * F) * J ** (-2 / 3)
+    return -mu / 2 * Jm * ufl.ln(1 - (I1 - 3) / Jm) + kappa / 2 * (J - 1) ** 2
+
+
+def test_a_users_energy_needs_no_modulus():
+    """The README's Gent, no modulus given: the solver takes psi's shear stiffness at F = I (mu),
+    so the rest state and a small squeeze converge (with the old default modulus 1 the
+    round-off of a mu = 1e6 material never met the tolerance floor)."""
+    import warnings
+
+    m = create_unit_square(MPI.COMM_WORLD, 4, 4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # stress-free at F = I: no warning of ours
+        solid = QuasiStaticSolid(m, Material(psi=_gent_readme, name="gent"))
+    assert solid._k == pytest.approx(1.0e6, rel=1e-12)  # modulus = mu (times h^(d-2) = 1 in 2D)
+    solid.solve(None)
+    solid.solve(1e-9 * solid.boundary_points)
+    assert solid.newton_iterations <= 3
+
+
+@pytest.mark.parametrize("psi, match", [
+    (lambda F: 0.0, "must be a scalar UFL expression of F, got float"),
+    (lambda F: F[0, :], r"got shape \(3,\)"),
+    (lambda F: ufl.tr(F.T * F - ufl.Identity(2)), r"psi\(F\) failed .*ufl.Identity\(3\)"),
+    (lambda F: ufl.sqrt(ufl.tr(F.T * F) - 3), "not finite at F = I"),
+    (lambda F: np.trace(F), r"psi\(F\) failed")])
+def test_a_bad_energy_is_named_before_any_form(psi, match):
+    m = create_unit_square(MPI.COMM_WORLD, 2, 2)
+    with pytest.raises(ConfigError, match=rf"^material 'mine': .*{match}"):
+        QuasiStaticSolid(m, Material(psi=psi, name="mine", modulus=1.0))
+
+
+def test_an_energy_not_stress_free_at_rest_warns():
+    def forgot(F):  # the J^(-2/3) of Ibar1 forgotten: P(I) = mu I != 0
+        return 0.5 * (ufl.tr(F.T * F) - 3) + 0.5 * (ufl.det(F) - 1) ** 2
+    with pytest.warns(UserWarning, match="not stress-free or not zero at F = I"):
+        QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 2, 2), Material(psi=forgot, name="forgot"))
+
+
+def test_material_parameters_must_be_numbers():
+    with pytest.raises(ConfigError, match=r"E = '1e6' is invalid: need a number .*got str"):
+        NeoHookean(E="1e6", nu=0.3)

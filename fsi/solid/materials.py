@@ -17,8 +17,10 @@ from fsi.errors import ConfigError
 
 
 def _check(name, value, ok, rule):
-    if not (isinstance(value, (int, float, np.floating, np.integer)) and math.isfinite(value)
-            and ok(value)):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ConfigError(f"material parameter {name} = {value!r} is invalid: need a number ({rule}), "
+                          f"got {type(value).__name__}")
+    if not (math.isfinite(value) and ok(value)):
         raise ConfigError(f"material parameter {name} = {value!r} is invalid: need {rule}")
     return float(value)
 
@@ -53,12 +55,16 @@ class Material:
     """A hyperelastic material: a strain energy density per reference volume.
 
     Subclasses define ``psi(self, F)``; or pass ``psi=`` (a function of the 3x3 F).
-    ``modulus`` is a stiffness scale (for tolerances and time steps), default 1.
+    ``modulus`` is the stiffness scale of the solver's tolerances; by default (None) the
+    solver takes psi's shear stiffness at F = I (d^2 psi / dF_01^2: mu for an isotropic
+    material). The solver also checks psi there (a scalar, finite with its derivatives) and
+    warns when the reference state is not stress-free.
     """
 
     name = "material"
+    modulus = None
 
-    def __init__(self, psi=None, name=None, modulus=1.0):
+    def __init__(self, psi=None, name=None, modulus=None):
         if psi is not None:
             if not callable(psi):
                 raise ConfigError(f"Material psi must be a function of F, got {psi!r}")
@@ -67,7 +73,8 @@ class Material:
             raise ConfigError("Material needs psi=: a function of the deformation gradient F")
         if name is not None:
             self.name = str(name)
-        self.modulus = _check("modulus", modulus, lambda v: v > 0, "modulus > 0")
+        if modulus is not None:
+            self.modulus = _check("modulus", modulus, lambda v: v > 0, "modulus > 0")
 
     def psi(self, F):
         return self._psi(F)

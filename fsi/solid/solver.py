@@ -19,10 +19,11 @@ scale, so they weigh like forces in the residual norm). The reaction is read off
 the residual evaluation that tests convergence: no extra assembly.
 """
 
+import re
 import sys
+import warnings
 
 import basix
-import re
 
 import numpy as np
 import ufl
@@ -66,6 +67,47 @@ def _number(name, value, ok, allowed, integer=False):
     kinds = (int, np.integer) if integer else (int, float, np.integer, np.floating)
     if isinstance(value, bool) or not isinstance(value, kinds) or not np.isfinite(value) or not ok(value):
         raise ConfigError(f"{name} = {value!r} is invalid: {allowed} is required")
+
+
+def _probe_material(material, msh, comm) -> float:
+    """Check a material's psi before any form is built, at F = I, and return its stiffness scale
+    (``material.modulus``, else psi's shear stiffness there). A ConfigError names the material
+    when psi is not a UFL scalar of the 3x3 F, or psi or its first two derivatives are not
+    finite at F = I (e.g. a sqrt(I1 - 3)); a warning when P(I) != 0 (a pre-stressed reference,
+    or a forgotten term) or psi(I) != 0 (E/E0 would count that offset)."""
+    name = getattr(material, "name", type(material).__name__)
+    F = ufl.variable(fem.Constant(msh, np.eye(3)))
+    try:
+        psi = material.psi(F)
+    except Exception as e:  # noqa: BLE001  (the user's code: say what it was given)
+        raise ConfigError(f"material {name!r}: psi(F) failed ({type(e).__name__}: {e}); F is the 3x3 "
+                          f"deformation gradient, a UFL expression (in 2D plane strain: F33 = 1, so "
+                          f"use ufl.Identity(3) and ufl functions, not numpy)") from e
+    if not isinstance(psi, ufl.core.expr.Expr) or ufl.shape(psi) != ():
+        got = f"shape {ufl.shape(psi)}" if isinstance(psi, ufl.core.expr.Expr) else type(psi).__name__
+        raise ConfigError(f"material {name!r}: psi(F) must be a scalar UFL expression of F, got {got}")
+    P = ufl.diff(psi, F)
+    shear = ufl.diff(P[0, 1], F)[0, 1]
+    probe = ufl.as_vector([psi, shear] + [P[i, j] for i in range(3) for j in range(3)])
+    tdim = msh.topology.dim
+    V0 = compat.function_space(msh, "DG", 0)
+    local = (compat.eval_expression(compat.expression(probe, compat.interpolation_points(V0)), msh, [0])[0]
+             if msh.topology.index_map(tdim).size_local > 0 else None)
+    values = next(v for v in comm.allgather(local) if v is not None)  # the same on every rank
+    psi0, mu0, P0 = values[0], values[1], np.abs(values[2:]).max()
+    if not np.all(np.isfinite(values)):
+        raise ConfigError(f"material {name!r}: psi or its derivatives are not finite at F = I (psi = {psi0}, "
+                          f"d2psi/dF01^2 = {mu0}, max |P| = {P0}); e.g. a sqrt(I1 - 3) or a log is not "
+                          f"differentiable there")
+    modulus = material.modulus if material.modulus is not None else mu0
+    if not modulus > 0:
+        raise ConfigError(f"material {name!r}: its shear stiffness at F = I is {mu0:.6g}, not positive; give "
+                          f"Material(..., modulus=...) (the stiffness scale of the solver's tolerances)")
+    if P0 > 1e-10 * modulus or abs(psi0) > 1e-10 * modulus:
+        warnings.warn(f"material {name!r} is not stress-free or not zero at F = I (max |P(I)| = {P0:.3e}, "
+                      f"psi(I) = {psi0:.3e}, modulus {modulus:.3e}): a pre-stressed reference, or a "
+                      f"forgotten term (e.g. the J^(-2/3) of Ibar1, or the -3)?", stacklevel=3)
+    return float(modulus)
 
 
 def von_mises(sigma):
@@ -136,7 +178,9 @@ class QuasiStaticSolid:
         v, du = ufl.TestFunction(V), ufl.TrialFunction(V)
         dx = ufl.Measure("dx", domain=msh, metadata={"quadrature_degree": q})
 
-        # The energy is the only physics; residual and tangent are its derivatives.
+        # The energy is the only physics; residual and tangent are its derivatives. psi is
+        # checked first (a user's own: a clear error before UFL's deep in the forms).
+        modulus = _probe_material(material, msh, self.comm)
         F = ufl.Identity(dim) + ufl.grad(u)
         F3 = embed_plane_strain(F)
         energy = material.psi(F3) * dx
@@ -176,14 +220,14 @@ class QuasiStaticSolid:
         # Boundary rows weigh k (x - g): k ~ the stiffness diagonal, modulus h^(d-2).
         vol = self.comm.allreduce(fem.assemble_scalar(compat.form(1.0 * dx)), op=MPI.SUM)
         ncell = msh.topology.index_map(tdim).size_global
-        self._k = material.modulus * (vol / ncell) ** ((dim - 2) / dim)
+        self._k = modulus * (vol / ncell) ** ((dim - 2) / dim)
         self._g = np.zeros(len(self._own_rows))  # target values of the owned boundary rows
         self._g_full = np.zeros((self.num_boundary_dofs, dim))
         self._gap_tol = 1e-13 * float(np.ptp(self.boundary_points, axis=0).max())
         # Round-off floor of the residual: P(I + grad u) cancels to ~eps * modulus, so
         # nodal forces carry ~eps * modulus * h^(d-1) of noise however small the load.
         h = (vol / ncell) ** (1.0 / dim)
-        self._atol_floor = (10 * np.finfo(float).eps * material.modulus * h ** (dim - 1)
+        self._atol_floor = (10 * np.finfo(float).eps * modulus * h ** (dim - 1)
                             * np.sqrt(self.num_dofs))
         self._reaction = np.zeros((self.num_boundary_dofs, dim))
         self._reaction_rows = np.zeros(len(self._own_rows))
