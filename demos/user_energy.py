@@ -16,7 +16,7 @@
 # For $J_m \to \infty$ it is the seed's Neo-Hookean. We squeeze a disk by 10 % in
 # $y$ through its boundary (as the immersed-boundary coupling does), compare the
 # boundary forces with the Neo-Hookean ones, and check Newton's third law: the
-# reactions sum to zero.
+# reactions sum to zero. Last, the Gent disk relaxes in water in a coupled run.
 #
 # Run: `python demos/user_energy.py` (or under `mpirun -n 2`); `FSI_DEMO_QUICK=1`
 # for a coarse mesh (a second or two).

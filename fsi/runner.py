@@ -109,9 +109,21 @@ def time_step(case: cfg.Case) -> float:
     return case.time.safety * stable_dt(case) if case.time.dt == "auto" else case.time.dt
 
 
+def _check_material(case: cfg.Case, material):
+    from fsi.solid import Material
+
+    if material is not None and not isinstance(material, Material):
+        raise ConfigError(f"material = {material!r}: an fsi.solid Material is required (e.g. "
+                          f"Material(psi=my_energy, name=\"mine\"))")
+    if material is not None and case.solid.kind != "fe":
+        raise ConfigError(f"material = {material!r} is for an FE solid; solid.kind = {case.solid.kind!r} "
+                          f"(a membrane has its solid.stiffness)")
+
+
 def build_structure(case: cfg.Case, comm=None, material=None):
     """The structure and its initial marker positions; ``material`` (an fsi.solid Material, e.g.
     a user's own energy) replaces the case's solid.material (and its E, nu) in the FE solid."""
+    _check_material(case, material)
     so, fl = case.solid, case.fluid
     if so.kind == "membrane":
         markers = max(3, int(math.ceil(math.pi * sum(so.semi_axes) / (so.spacing * fl.h))))
@@ -187,9 +199,7 @@ class Run:
     def __init__(self, case: cfg.Case, outdir, comm=None, resume: bool = False, material=None):
         from mpi4py import MPI
 
-        if material is not None and (case.solid.kind != "fe" or not hasattr(material, "psi")):
-            raise ConfigError(f"material = {material!r}: an fsi.solid Material for an FE solid (solid.kind = "
-                              f"\"fe\") is required, got solid.kind = {case.solid.kind!r}")
+        _check_material(case, material)
         self.case, self.out, self.material = case, Path(outdir), material
         self.comm = comm or MPI.COMM_WORLD
         self.rank = self.comm.rank
@@ -208,7 +218,8 @@ class Run:
                 self.out.mkdir(parents=True, exist_ok=True)
             except (FileExistsError, NotADirectoryError):
                 raise FsiError(f"-o {self.out}: not a folder (a file of that name exists)") from None
-            (self.out / "case.toml").write_text(cfg.dumps(case))
+            if not resume:  # a resume's after its checks (below): a refused one changes nothing
+                (self.out / "case.toml").write_text(cfg.dumps(case))
         self.wall0 = time.perf_counter()
         self.grid = PeriodicGrid(fl.n, fl.length, fl.dim)
         if self.comm.size > 1:  # the fluid grid in slabs over the ranks (P = 1: today's serial stepper)
@@ -220,6 +231,16 @@ class Run:
             self.ns = NavierStokes(self.grid, fl.density, fl.viscosity, scheme=fl.scheme, threads=fl.threads)
         self.distributed = self.comm.size > 1
         self.structure, X0 = build_structure(case, self.comm, material)
+        fe = isinstance(self.structure, FESolid)
+        self.fingerprint = self.structure.solid.material_fingerprint if fe else np.zeros(0)
+        if resume:
+            then = resumed[1].get("material")
+            if then is not None and not (then.shape == self.fingerprint.shape
+                                         and np.allclose(then, self.fingerprint, rtol=1e-12, atol=0)):
+                raise FsiError(f"--resume {self.out}: the checkpoint was written with another material (its psi "
+                               f"and stress at a test deformation differ); resume with the one it was run with")
+            if self.rank == 0:
+                (self.out / "case.toml").write_text(cfg.dumps(case))
         self.centre = case.solid.centre
         self.pairs = neighbour_pairs(self.structure.reference_positions)
         coarse = float(np.max(self._gaps(self.structure.reference_positions), initial=0.0)) / self.grid.h
@@ -307,7 +328,7 @@ class Run:
         checkpoint.write(self.out, self.comm, state, v=self._global(s.v), X=s.X, t=s.t, step=s.step_index,
                          dissipated=self.dissipated, rows=self.rows, snapshots=self.snapshots, E0=self.E0,
                          A0=self.A0, snapshot_times=np.array(self.snap_times, dtype=float),
-                         snapped_until=self.snapped_until,
+                         snapped_until=self.snapped_until, material=self.fingerprint,
                          case=_physics(self.case, self.material))
 
     # -- output ------------------------------------------------------------------------

@@ -147,7 +147,7 @@ def test_a_users_material_runs_coupled(tmp_path):
     """run_case(material=...): the FE solid takes the caller's Material instead of the case's
     solid.material. The built-in Neo-Hookean's own energy, given as a user's, runs the same
     series bitwise; a resume with another material is refused."""
-    from fsi.errors import FsiError
+    from fsi.errors import ConfigError, FsiError
     from fsi.solid import Material, NeoHookean
 
     case = collagen_case(n=32, t_end=3e-5)
@@ -159,3 +159,15 @@ def test_a_users_material_runs_coupled(tmp_path):
     assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
     with pytest.raises(FsiError, match=r"another case \(solid\.material differ"):
         run_case(case, tmp_path / "mine", resume=True)
+    # Another energy under the same name: the checkpoint's fingerprint (psi and P at a test
+    # deformation) tells; an equal material (a new object) resumes.
+    stiffer = NeoHookean(E=2 * case.solid.E, nu=case.solid.nu)
+    before = (tmp_path / "mine" / "case.toml").read_text()
+    with pytest.raises(FsiError, match="written with another material"):
+        run_case(case, tmp_path / "mine", resume=True, material=Material(psi=stiffer.psi, name="mine"))
+    assert (tmp_path / "mine" / "case.toml").read_text() == before  # a refused resume changes nothing
+    longer = collagen_case(n=32, t_end=4e-5)
+    again = Material(psi=NeoHookean(E=case.solid.E, nu=case.solid.nu).psi, name="mine", modulus=builtin.mu)
+    assert run_case(longer, tmp_path / "mine", resume=True, material=again)["steps"] > len(b["t"]) - 1
+    with pytest.raises(ConfigError, match="an fsi.solid Material is required"):
+        run_case(case, tmp_path / "x", material="neo-hookean")

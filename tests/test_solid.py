@@ -571,3 +571,21 @@ def test_an_energy_not_stress_free_at_rest_warns():
 def test_material_parameters_must_be_numbers():
     with pytest.raises(ConfigError, match=r"E = '1e6' is invalid: need a number .*got str"):
         NeoHookean(E="1e6", nu=0.3)
+
+
+@pytest.mark.mpi
+def test_a_rank_without_cells_builds_the_solid(tmp_path):
+    """One triangle on however many ranks: the ranks that own no cell take part in every
+    collective of the set-up (the material probe's compile is one)."""
+    comm = MPI.COMM_WORLD
+    path = comm.bcast(str(tmp_path / "one.geo"), root=0)
+    if comm.rank == 0:
+        Path(path).write_text("Point(1) = {0, 0, 0, 1};\nPoint(2) = {1, 0, 0, 1};\nPoint(3) = {0, 1, 0, 1};\n"
+                              "Line(1) = {1, 2};\nLine(2) = {2, 3};\nLine(3) = {3, 1};\n"
+                              "Curve Loop(1) = {1, 2, 3};\nPlane Surface(1) = {1};\n"
+                              "Physical Curve(1) = {1, 2, 3};\nPhysical Surface(1) = {1};\n")
+    comm.barrier()
+    m = load_mesh(path, spacing=10.0, comm=comm)
+    assert comm.allreduce(m.mesh.topology.index_map(2).size_local) == 1
+    solid = QuasiStaticSolid(m, NeoHookean(E=1.0, nu=0.3))
+    assert solid.strain_energy() == 0.0 and solid.material_fingerprint.shape == (10,)

@@ -69,9 +69,15 @@ def _number(name, value, ok, allowed, integer=False):
         raise ConfigError(f"{name} = {value!r} is invalid: {allowed} is required")
 
 
-def _probe_material(material, msh, comm) -> float:
+# A fixed deformation away from I at which psi and P fingerprint a material (see _probe_material).
+_FINGERPRINT_F = np.array([[1.1, 0.13, 0.02], [-0.07, 0.95, 0.03], [0.01, -0.02, 1.04]])
+
+
+def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
     """Check a material's psi before any form is built, at F = I, and return its stiffness scale
-    (``material.modulus``, else psi's shear stiffness there). A ConfigError names the material
+    (``material.modulus``, else psi's shear stiffness there) and its fingerprint: psi and P at a
+    fixed F != I (a checkpoint records it: a resume with another material is refused, whatever
+    it is called). A ConfigError names the material
     when psi is not a UFL scalar of the 3x3 F, or psi or its first two derivatives are not
     finite at F = I (e.g. a sqrt(I1 - 3)); a warning when P(I) != 0 (a pre-stressed reference,
     or a forgotten term) or psi(I) != 0 (E/E0 would count that offset)."""
@@ -88,12 +94,19 @@ def _probe_material(material, msh, comm) -> float:
         raise ConfigError(f"material {name!r}: psi(F) must be a scalar UFL expression of F, got {got}")
     P = ufl.diff(psi, F)
     shear = ufl.diff(P[0, 1], F)[0, 1]
-    probe = ufl.as_vector([psi, shear] + [P[i, j] for i in range(3) for j in range(3)])
+    G = ufl.variable(fem.Constant(msh, _FINGERPRINT_F))
+    psi_G = material.psi(G)
+    P_G = ufl.diff(psi_G, G)
+    probe = ufl.as_vector([psi, shear] + [P[i, j] for i in range(3) for j in range(3)]
+                          + [psi_G] + [P_G[i, j] for i in range(3) for j in range(3)])
     tdim = msh.topology.dim
     V0 = compat.function_space(msh, "DG", 0)
-    local = (compat.eval_expression(compat.expression(probe, compat.interpolation_points(V0)), msh, [0])[0]
+    # Compiled on every rank (a collective), evaluated where there is a cell.
+    expr = compat.expression(probe, compat.interpolation_points(V0))
+    local = (compat.eval_expression(expr, msh, [0])[0]
              if msh.topology.index_map(tdim).size_local > 0 else None)
     values = next(v for v in comm.allgather(local) if v is not None)  # the same on every rank
+    fingerprint, values = values[11:].copy(), values[:11]
     psi0, mu0, P0 = values[0], values[1], np.abs(values[2:]).max()
     if not np.all(np.isfinite(values)):
         raise ConfigError(f"material {name!r}: psi or its derivatives are not finite at F = I (psi = {psi0}, "
@@ -107,7 +120,7 @@ def _probe_material(material, msh, comm) -> float:
         warnings.warn(f"material {name!r} is not stress-free or not zero at F = I (max |P(I)| = {P0:.3e}, "
                       f"psi(I) = {psi0:.3e}, modulus {modulus:.3e}): a pre-stressed reference, or a "
                       f"forgotten term (e.g. the J^(-2/3) of Ibar1, or the -3)?", stacklevel=3)
-    return float(modulus)
+    return float(modulus), fingerprint
 
 
 def von_mises(sigma):
@@ -180,7 +193,7 @@ class QuasiStaticSolid:
 
         # The energy is the only physics; residual and tangent are its derivatives. psi is
         # checked first (a user's own: a clear error before UFL's deep in the forms).
-        modulus = _probe_material(material, msh, self.comm)
+        modulus, self.material_fingerprint = _probe_material(material, msh, self.comm)
         F = ufl.Identity(dim) + ufl.grad(u)
         F3 = embed_plane_strain(F)
         energy = material.psi(F3) * dx
