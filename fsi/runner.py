@@ -485,11 +485,10 @@ class Run:
                 signal.signal(sig, h)
             if self.rank == 0:
                 self.series.close()
-        # Snapshots asked for between the last step's midpoint and the run's end (t_end itself,
-        # often) show that step, at its midpoint time, as every snapshot does (the solid is
-        # solved there).
-        # Only at t_end: a run cut short by time.max_steps leaves them to the steps its resume
-        # takes (as the uninterrupted run does).
+        # Snapshots asked for between the last step's midpoint and t_end (t_end itself, often)
+        # show that step, at its midpoint time, as every snapshot does (the solid is solved
+        # there). A run cut short by time.max_steps leaves them to its resume's steps, which
+        # take them where the uninterrupted run does.
         end = s.t * (1 + 1e-12)
         if s.step_index >= self.steps_to_end:
             if last is not None and self.pending_snaps and self.pending_snaps[0] <= end:

@@ -279,7 +279,7 @@ class NavierStokes(_Stepper):
             if bad.any():
                 idx = tuple(int(i) for i in np.argwhere(bad)[0])
                 raise NonFiniteInput(f"{name} must be finite, got {int(bad.sum())} non-finite values "
-                                 f"(first {name}[{idx}] = {x[idx]!r})")
+                                     f"(first {name}[{idx}] = {x[idx]!r})")
         return x
 
     def __repr__(self):

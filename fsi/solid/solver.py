@@ -77,10 +77,10 @@ def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
     """Check a material's psi before any form is built, at F = I, and return its stiffness scale
     (``material.modulus``, else psi's shear stiffness there) and its fingerprint: psi and P at a
     fixed F != I (a checkpoint records it: a resume with another material is refused, whatever
-    it is called). A ConfigError names the material
-    when psi is not a UFL scalar of the 3x3 F, or psi or its first two derivatives are not
-    finite at F = I (e.g. a sqrt(I1 - 3)); a warning when P(I) != 0 (a pre-stressed reference,
-    or a forgotten term) or psi(I) != 0 (E/E0 would count that offset)."""
+    it is called). A ConfigError names the material when psi is not a UFL scalar of the 3x3 F,
+    or psi or its first two derivatives are not finite at F = I (e.g. a sqrt(I1 - 3)); a
+    warning when P(I) != 0 (a pre-stressed reference, or a forgotten term) or psi(I) != 0
+    (E/E0 would count that offset)."""
     name = getattr(material, "name", type(material).__name__)
     F = ufl.variable(fem.Constant(msh, np.eye(3)))
     try:
@@ -518,7 +518,7 @@ class QuasiStaticSolid:
             self._body.value[:] = body
 
     def _loads(self):
-        """The current dead loads' values (to put back if a solve with new ones fails)."""
+        """The current dead loads' values (traction per tag, body force or None): part of state()."""
         return ([c.value.copy() for c in self._traction.values()],
                 None if self._body is None else self._body.value.copy())
 
@@ -552,14 +552,13 @@ class QuasiStaticSolid:
             elif not np.all(np.isfinite(u_b)):
                 error = "boundary displacement has non-finite entries"
         self._agree(error)
-        memory, loads = self.state(), self._loads()
+        memory = self.state()  # the loads too
         if traction is not None or body_force is not None:
             self.set_loads(traction, body_force)
         try:
             self._solve_path(self._g_full, u_b, 0)
         except SolidSolveError:
-            self._set_load_values(loads)  # the loads and all the state, the lagged tangent too:
-            self.set_state(memory)        # as if never called
+            self.set_state(memory)  # all of it, the loads and the lagged tangent too: as if never called
             raise
         self._reaction = self._gather_reaction(self._reaction_rows)
         return self._reaction.copy()

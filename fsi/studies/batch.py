@@ -56,8 +56,10 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
 
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    folders = [(str(Path(key) / case.name) if key else case.name, case) for key, cases in sets.items()
-               for case in cases]
+    def folder(key, case):  # where a case runs, relative to outdir
+        return str(Path(key) / case.name) if key else case.name
+
+    folders = [(folder(key, case), case) for key, cases in sets.items() for case in cases]
     names = [name for name, _ in folders]
     twice = sorted({name for name in names if names.count(name) > 1})
     if twice:  # one folder for two cases running side by side: each would overwrite the other
@@ -98,8 +100,8 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     summaries: dict[str, list[dict]] = {key: [] for key in sets}
     for key, cases in sets.items():
         for case in cases:
-            f = out / key / case.name / "summary.toml"
-            if f.exists() and (str(Path(key) / case.name) if key else case.name) not in failed:
+            f = out / folder(key, case) / "summary.toml"
+            if f.exists() and folder(key, case) not in failed:
                 summaries[key].append(tomllib.loads(f.read_text()))
     if failed:
         names = ", ".join(failed)
