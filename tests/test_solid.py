@@ -568,6 +568,29 @@ def test_an_energy_not_stress_free_at_rest_warns():
         QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 2, 2), Material(psi=forgot, name="forgot"))
 
 
+@pytest.mark.parametrize("material", [
+    NeoHookean(E=2.0, nu=0.3), SaintVenantKirchhoff(E=2.0, nu=0.3), MooneyRivlin(E=2.0, nu=0.3),
+    HolzapfelGasserOgden(k1=1.0, k2=2.0, fibres=[[1.0, 1.0], [1.0, -0.5]], E=2.0, nu=0.3, dispersion=0.1),
+    Material(psi=_gent_readme, name="gent")], ids=lambda m: m.name)
+def test_the_shipped_energies_are_frame_indifferent(material):
+    """No warning of ours for the shipped energies (their psi(R F) = psi(F) to round-off)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 2, 2), material)
+
+
+def test_an_energy_not_frame_indifferent_warns():
+    """Small-strain linear elasticity written as psi(F): stress-free at F = I (so the earlier
+    check passes), but a rigid rotation strains it; the warning says so and shows the two values."""
+    def linear(F, mu=1.0, lam=2.0):
+        eps = ufl.sym(F - ufl.Identity(3))
+        return mu * ufl.inner(eps, eps) + lam / 2 * ufl.tr(eps) ** 2
+    with pytest.warns(UserWarning, match=r"'small' is not frame-indifferent: psi\(R F\) = [-0-9.e]+ but psi\(F\)"):
+        QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 2, 2), Material(psi=linear, name="small"))
+
+
 def test_material_parameters_must_be_numbers():
     with pytest.raises(ConfigError, match=r"E = '1e6' is invalid: need a number .*got str"):
         NeoHookean(E="1e6", nu=0.3)

@@ -73,6 +73,17 @@ def _number(name, value, ok, allowed, integer=False):
 _FINGERPRINT_F = np.array([[1.1, 0.13, 0.02], [-0.07, 0.95, 0.03], [0.01, -0.02, 1.04]])
 
 
+def _rotation(axis, angle):
+    """The rotation by ``angle`` about ``axis`` (Rodrigues)."""
+    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * K @ K
+
+
+# R F for a rotation R about a general axis: a frame-indifferent psi gives psi(R F) = psi(F).
+_ROTATED_F = _rotation((1.0, 2.0, 3.0), 0.7) @ _FINGERPRINT_F
+
+
 def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
     """Check a material's psi before any form is built, at F = I, and return its stiffness scale
     (``material.modulus``, else psi's shear stiffness there) and its fingerprint: psi and P at a
@@ -80,7 +91,8 @@ def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
     it is called). A ConfigError names the material when psi is not a UFL scalar of the 3x3 F,
     or psi or its first two derivatives are not finite at F = I (e.g. a sqrt(I1 - 3)); a
     warning when P(I) != 0 (a pre-stressed reference, or a forgotten term) or psi(I) != 0
-    (E/E0 would count that offset)."""
+    (E/E0 would count that offset), and when psi is not frame-indifferent (psi(R F) != psi(F)
+    for a rotation R: a rigid rotation would strain it, e.g. a small-strain energy of sym(F - I))."""
     name = getattr(material, "name", type(material).__name__)
     F = ufl.variable(fem.Constant(msh, np.eye(3)))
     try:
@@ -97,8 +109,9 @@ def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
     G = ufl.variable(fem.Constant(msh, _FINGERPRINT_F))
     psi_G = material.psi(G)
     P_G = ufl.diff(psi_G, G)
+    psi_RG = material.psi(fem.Constant(msh, _ROTATED_F))
     probe = ufl.as_vector([psi, shear] + [P[i, j] for i in range(3) for j in range(3)]
-                          + [psi_G] + [P_G[i, j] for i in range(3) for j in range(3)])
+                          + [psi_G] + [P_G[i, j] for i in range(3) for j in range(3)] + [psi_RG])
     tdim = msh.topology.dim
     V0 = compat.function_space(msh, "DG", 0)
     # Compiled on every rank (a collective), evaluated where there is a cell.
@@ -106,7 +119,7 @@ def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
     local = (compat.eval_expression(expr, msh, [0])[0]
              if msh.topology.index_map(tdim).size_local > 0 else None)
     values = next(v for v in comm.allgather(local) if v is not None)  # the same on every rank
-    fingerprint, values = values[11:].copy(), values[:11]
+    fingerprint, psi_rotated, values = values[11:21].copy(), values[21], values[:11]
     psi0, mu0, P0 = values[0], values[1], np.abs(values[2:]).max()
     if not np.all(np.isfinite(values)):
         raise ConfigError(f"material {name!r}: psi or its derivatives are not finite at F = I (psi = {psi0}, "
@@ -120,6 +133,12 @@ def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
         warnings.warn(f"material {name!r} is not stress-free or not zero at F = I (max |P(I)| = {P0:.3e}, "
                       f"psi(I) = {psi0:.3e}, modulus {modulus:.3e}): a pre-stressed reference, or a "
                       f"forgotten term (e.g. the J^(-2/3) of Ibar1, or the -3)?", stacklevel=3)
+    psi_F = fingerprint[0]
+    if abs(psi_rotated - psi_F) > 1e-8 * (abs(psi_F) + 1e-2 * modulus):
+        warnings.warn(f"material {name!r} is not frame-indifferent: psi(R F) = {psi_rotated:.6g} but psi(F) = "
+                      f"{psi_F:.6g} for a rotation R (at a fixed F != I), so a rigid rotation would strain "
+                      f"it; write psi through C = F^T F or its invariants (a small-strain energy of "
+                      f"sym(F - I) is not objective)", stacklevel=3)
     return float(modulus), fingerprint
 
 
