@@ -192,6 +192,13 @@ class _Progress:
             log.info(text)
 
 
+def _located(where, text):
+    """An InstabilityError of the step check at ``where`` (it says where: the loop adds nothing)."""
+    e = InstabilityError(f"{where}: {text}")
+    e.where = where
+    return e
+
+
 class Run:
     """One case in one output folder: ``Run(case, out).execute()``; ``resume=True`` continues
     from the folder's checkpoint."""
@@ -401,23 +408,23 @@ class Run:
         dt, h = self.dt, self.grid.h
         E = self.structure.energy()
         if not all(math.isfinite(x) for x in (E, rep.kinetic, rep.max_speed)):
-            raise InstabilityError(f"{where}: the solution is no longer finite (strain energy {E:.3e}, "
-                                   f"kinetic energy {rep.kinetic:.3e}); the run is unstable: "
-                                   f"try time.dt = {self._smaller_dt(4):.3e}")
+            raise _located(where, f"the solution is no longer finite (strain energy {E:.3e}, "
+                           f"kinetic energy {rep.kinetic:.3e}); the run is unstable: "
+                           f"try time.dt = {self._smaller_dt(4):.3e}")
         cfl = rep.max_speed * dt / h
         if cfl > self.case.time.cfl_limit:
-            raise InstabilityError(f"{where}: max|v| dt/h = {cfl:.3g} exceeds time.cfl_limit = "
-                                   f"{self.case.time.cfl_limit}; the run is unstable: "
-                                   f"try time.dt = {self._smaller_dt(4):.3e}")
+            raise _located(where, f"max|v| dt/h = {cfl:.3g} exceeds time.cfl_limit = "
+                           f"{self.case.time.cfl_limit}; the run is unstable: "
+                           f"try time.dt = {self._smaller_dt(4):.3e}")
         gaps = self._gaps(self.solver.X_half)
         excess = gaps / self.max_gap
         if np.max(excess) > 1:
             k = np.argmax(excess)
-            raise InstabilityError(f"{where}: neighbouring markers are {gaps[k] / h:.3g} h apart (more than "
-                                   f"{self.max_gap[k] / h:.3g} h: ib.max_marker_gap = {self.case.ib.max_marker_gap} h "
-                                   f"or twice the pair's initial gap): fluid leaks through the boundary; use a "
-                                   f"finer solid.spacing, or a smaller time.dt = {self._smaller_dt(2):.3e} "
-                                   f"if the boundary is being torn")
+            raise _located(where, f"neighbouring markers are {gaps[k] / h:.3g} h apart (more than "
+                           f"{self.max_gap[k] / h:.3g} h: ib.max_marker_gap = {self.case.ib.max_marker_gap} h "
+                           f"or twice the pair's initial gap): fluid leaks through the boundary; use a "
+                           f"finer solid.spacing, or a smaller time.dt = {self._smaller_dt(2):.3e} "
+                           f"if the boundary is being torn")
 
     def _gaps(self, X):
         return np.linalg.norm(X[self.pairs[:, 0]] - X[self.pairs[:, 1]], axis=1)
@@ -449,7 +456,7 @@ class Run:
                     raise SolidSolveError(f"{where}: {e}; if the boundary moved too far in one step, "
                                           f"try time.dt = {self._smaller_dt(2):.3e}") from e
                 except InstabilityError as e:
-                    if str(e).startswith(where):  # the check's own, which says where already
+                    if getattr(e, "where", None) == where:  # the check's own, which says where already
                         raise
                     raise InstabilityError(f"{where}: {e}; the run is unstable: try time.dt = "
                                            f"{self._smaller_dt(4):.3e}") from e

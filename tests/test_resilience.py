@@ -259,6 +259,7 @@ def guard_error(tmp_path, case, error):
         step = int(z["step"])
     # The step that failed, its time, and the checkpoint kept: the last good step.
     assert f"step {step + 1}, t = " in msg and f"a checkpoint of step {step} are in {out}" in msg
+    assert msg.count(", t = ") == 1  # said once, by the check or by the loop, not by both
     assert data_rows(out / "series.csv") == step + 1
     suggested = float(msg.split("time.dt = ")[1].split()[0].rstrip(","))
     return msg, step, suggested
@@ -302,6 +303,7 @@ def test_guard_solid_fails_by_name(tmp_path):
     with np.load(out / checkpoint.NAME) as z:
         step, rows, v = int(z["step"]), int(z["rows"]), z["v"]
     assert f"step {step + 1}, t = " in msg and f"a checkpoint of step {step} are in {out}" in msg
+    assert msg.count(", t = ") == 1  # said once, by the check or by the loop, not by both
     assert data_rows(out / "series.csv") == step + 1 == rows and np.all(np.isfinite(v))
     assert "solid Newton solve failed" in msg and "worst J = " in msg and step >= 1
 
