@@ -1,15 +1,17 @@
 """The periodic Navier-Stokes fluid: operators, the Lai-Peskin step, convergence, input checks."""
 
 import os
+import re
 import subprocess
 import sys
+import time
 import tracemalloc
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from fsi.fluid import NavierStokes, PeriodicGrid
+from fsi.fluid import NavierStokes, PeriodicGrid, native
 from fsi.fluid.fft import wisdom_path
 
 TWO_PI = 2 * np.pi
@@ -473,6 +475,27 @@ def test_native_kernels_are_built_once_into_the_cache(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "256.0", out.stderr
     assert so.stat().st_size > 100  # and the cache entry repaired, for the next process
+
+
+def test_stale_native_builds_are_pruned(tmp_path, monkeypatch):
+    """A build (re)made into the cache removes the builds unused for STALE_DAYS days (an old
+    source version's), and keeps the recently used ones and anything not a build of ours."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    folder = tmp_path / "fsi"
+    folder.mkdir()
+    now = time.time()
+    ages = {"native-0123456789abcdef.so": 31, "native-slab-0123456789abcdef.so": 40,
+            "native-fedcba9876543210.so": 29, "mine-0123456789abcdef.txt": 400, "fftw_wisdom": 400}
+    for name, days in ages.items():
+        (folder / name).write_bytes(b"x")
+        os.utime(folder / name, (now - days * 86400,) * 2)
+    lib = native._load(b"a source no cache holds", native.SOURCE, "native")
+    assert lib.fsi_rhs  # the real kernels, built now
+    left = {p.name for p in folder.iterdir() if not p.name.startswith(".")}
+    built = left - set(ages)
+    assert len(built) == 1 and re.fullmatch(r"native-[0-9a-f]{16}\.so", next(iter(built)))
+    assert left - built == {"native-fedcba9876543210.so", "mine-0123456789abcdef.txt", "fftw_wisdom"}
+    assert now - (folder / next(iter(built))).stat().st_mtime < 3600  # loaded: marked used
 
 
 @pytest.mark.parametrize("name", ["mac", "Staggered", 3, None])

@@ -6,7 +6,8 @@ near the floor. The library is compiled on first use with the system C compiler 
 ``cc``; Debian's gcc, which scripts/setup.sh installs with g++) and cached as
 ``$XDG_CACHE_HOME/fsi/native-<hash>.so`` beside FFTW's wisdom, the hash covering the source, the
 compiler and its flags: a changed source rebuilds, cases running side by side share one build
-(written to a temporary file and renamed, so no one loads half a file).
+(written to a temporary file and renamed, so no one loads half a file). A build is marked
+used each time it is loaded; one unused for STALE_DAYS days is removed when another is built.
 
 The flags are portable on purpose (no ``-march=native``: a cache shared between machines must
 not hold code another CPU cannot run; on x86-64 Linux the kernels carry AVX-512/AVX2/baseline
@@ -24,10 +25,12 @@ import ctypes
 import functools
 import hashlib
 import os
+import re
 import shlex
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -70,11 +73,39 @@ def _load(source: bytes, main: Path, prefix: str) -> ctypes.CDLL:
         try:
             if fresh or not path.exists():
                 _build_into_cache(main, path, prefix)
-            return ctypes.CDLL(str(path))
+                _prune(path.parent)
+            lib = ctypes.CDLL(str(path))
+            _touch(path)
+            return lib
         except OSError:  # a damaged entry (say, a truncated copy) is built again, once
             if fresh:
                 break
     return _build_private(main, prefix)  # a read-only or broken cache: a private build
+
+
+STALE_DAYS = 30  # a cached build unused this long is removed when another is built
+_ENTRY = re.compile(r"[a-z][a-z-]*-[0-9a-f]{16}\.so")
+
+
+def _touch(path: Path) -> None:
+    """Mark a cache entry used (its mtime: what _prune reads)."""
+    try:
+        os.utime(path)
+    except OSError:  # a read-only cache
+        pass
+
+
+def _prune(folder: Path) -> None:
+    """Remove the builds in ``folder`` that no process has loaded for STALE_DAYS days: every
+    source version leaves its own, and nothing else would ever delete them. A process that has
+    one loaded keeps it (Linux maps the file), and a still-wanted one is only rebuilt."""
+    cutoff = time.time() - STALE_DAYS * 86400
+    for entry in folder.iterdir():
+        try:
+            if _ENTRY.fullmatch(entry.name) and entry.stat().st_mtime < cutoff:
+                entry.unlink()
+        except OSError:  # removed meanwhile by another process, or not ours to remove
+            pass
 
 
 def _build_into_cache(main: Path, path: Path, prefix: str) -> None:
