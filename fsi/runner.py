@@ -66,8 +66,9 @@ def stable_dt(case: cfg.Case) -> float:
     """The explicit coupling's time-step scale; ``time.safety`` times it is the auto dt.
 
     FE solid: k h / c with c = sqrt(E/rho) the solid's wave speed and k the kernel factor
-    below. Spring membrane: the grid-scale capillary wave of tension T = K l (l the mean
-    semi-axis), 1/omega = sqrt(rho h^3 / (K l)), times the same k.
+    below. Spring membrane: the time scale sqrt(rho h^3 / T) of the grid-scale capillary wave
+    of tension T = K l (l the mean semi-axis), times the same k; the wave k = pi/h of
+    omega^2 = T k^3 / (2 rho) has 1/omega = that scale / sqrt(pi^3/2), 0.25x it.
 
     The kernel factor k keeps the auto dt's margin to instability the same for every scheme
     and kernel. Measured (issue 6): collagen case I, 0.3 ms, dt = s h sqrt(rho/E), s raised
