@@ -218,16 +218,14 @@ class Run:
             self.n_steps = min(self.n_steps, case.time.max_steps)
         if resume and not (self.out / checkpoint.NAME).exists():
             raise FsiError(f"--resume {self.out}: no {checkpoint.NAME} there to resume from")
-        # A resume is checked (ranks, case) before the set-up, and before the folder's case.toml
-        # is replaced: a refused one changes nothing there.
+        # A resume is checked (ranks, case) before the set-up. Nothing in the folder changes
+        # until the set-up has succeeded: a refused run leaves the earlier one's output whole.
         resumed = self._resumable() if resume else None
         if self.rank == 0:
             try:
                 self.out.mkdir(parents=True, exist_ok=True)
             except (FileExistsError, NotADirectoryError):
                 raise FsiError(f"-o {self.out}: not a folder (a file of that name exists)") from None
-            if not resume:  # a resume's after its checks (below): a refused one changes nothing
-                (self.out / "case.toml").write_text(cfg.dumps(case))
         self.wall0 = time.perf_counter()
         self.grid = PeriodicGrid(fl.n, fl.length, fl.dim)
         if self.comm.size > 1:  # the fluid grid in slabs over the ranks (P = 1: today's serial stepper)
@@ -247,8 +245,6 @@ class Run:
                                          and np.allclose(then, self.fingerprint, rtol=1e-12, atol=0)):
                 raise FsiError(f"--resume {self.out}: the checkpoint was written with another material (its psi "
                                f"and stress at a test deformation differ); resume with the one it was run with")
-            if self.rank == 0:
-                (self.out / "case.toml").write_text(cfg.dumps(case))
         self.centre = case.solid.centre
         self.pairs = neighbour_pairs(self.structure.reference_positions)
         coarse = float(np.max(self._gaps(self.structure.reference_positions), initial=0.0)) / self.grid.h
@@ -278,11 +274,13 @@ class Run:
         if self.rank == 0 and case.output.fields:  # also on a resume ([output] may change)
             self.fields_dir.mkdir(exist_ok=True)
         if resume:
-            self._resume(*resumed)
+            self._resume(*resumed)  # its last check (the series' length) before anything is written
         else:
-            if self.rank == 0:  # the set-up has succeeded: this run replaces an earlier one's output
+            if self.rank == 0:  # the set-up has succeeded: an earlier run's output goes
                 _clear_outputs(self.out)
             self._start(X0)
+        if self.rank == 0:  # the folder is this run's from here on
+            (self.out / "case.toml").write_text(cfg.dumps(case))
 
     # -- state -------------------------------------------------------------------------
     def _start(self, X0):

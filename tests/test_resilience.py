@@ -499,9 +499,11 @@ def test_fresh_run_clears_an_earlier_runs_output(tmp_path):
     assert len(list(out.glob("snapshot_*.npz"))) == 4 and (out / "checkpoint.npz").exists()
     (out / "snapshot_mine.npz").write_text("a user's")
     before = sorted(p.name for p in out.iterdir())
+    record = (out / "case.toml").read_text()
     with pytest.raises(SolidSolveError):  # refused in its set-up: no equilibrium
         Run(collagen_case("solid.compression=0.9"), out)
     assert sorted(p.name for p in out.iterdir()) == before
+    assert (out / "case.toml").read_text() == record  # still the case of the output beside it
     # A fresh run stopped before its first checkpoint (as a kill would stop it).
     longer = membrane_case("time.t_end=0.5", "output.checkpoint_every=1000", "output.snapshot_times=[0.0, 0.01]")
     run = Run(longer, out)
@@ -510,6 +512,19 @@ def test_fresh_run_clears_an_earlier_runs_output(tmp_path):
     run.series.close()
     with pytest.raises(FsiError, match="no checkpoint.npz there"):
         run_case(longer, out, resume=True)
+
+
+def test_a_resume_refused_for_its_series_changes_nothing(tmp_path):
+    """The series' length is a resume's last check: refused there, the folder's case.toml is
+    still the case its output was written with (not the longer t_end asked for)."""
+    out = tmp_path / "a"
+    run_case(membrane_case("time.t_end=0.05", "output.checkpoint_every=2"), out)
+    series = out / "series.csv"
+    series.write_text("".join(series.read_text().splitlines(keepends=True)[:3]))  # a header, 2 rows
+    before = (out / "case.toml").read_text()
+    with pytest.raises(FsiError, match="fewer than the"):
+        run_case(membrane_case("time.t_end=0.1", "output.checkpoint_every=2"), out, resume=True)
+    assert (out / "case.toml").read_text() == before
 
 
 def test_resume_refuses_a_series_shorter_than_its_checkpoint(tmp_path):
