@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 import re
+import shutil
 import signal
 import sys
 import time
@@ -528,12 +529,17 @@ class Run:
 # read as the new run's.
 _OUTPUTS = re.compile(r"(checkpoint\.npz(\.tmp)?|summary\.toml|series\.csv|fluid\.pvd|snapshot_\d{3,}\.npz"
                       r"|fields/(fluid_\d{3,}\.vti|solid_\d{3,}\.(xdmf|h5)))")
+# The VTX folders beside the XDMF files where dolfinx has ADIOS2 (fsi.solid.output).
+_OUTPUT_FOLDERS = re.compile(r"fields/solid_\d{3,}_(displacement|cauchy_stress|von_mises)\.bp")
 
 
 def _clear_outputs(out: Path):
     for path in [*out.glob("*"), *out.glob("fields/*")]:
-        if path.is_file() and _OUTPUTS.fullmatch(path.relative_to(out).as_posix()):
+        name = path.relative_to(out).as_posix()
+        if path.is_file() and _OUTPUTS.fullmatch(name):
             path.unlink()
+        elif path.is_dir() and _OUTPUT_FOLDERS.fullmatch(name):
+            shutil.rmtree(path)
 
 
 def _physics(case: cfg.Case, material=None) -> str:

@@ -504,9 +504,14 @@ def test_fresh_run_clears_an_earlier_runs_output(tmp_path):
         Run(collagen_case("solid.compression=0.9"), out)
     assert sorted(p.name for p in out.iterdir()) == before
     assert (out / "case.toml").read_text() == record  # still the case of the output beside it
+    # An earlier run's VTX folders (dolfinx with ADIOS2, Debian 13) go too; a user's stay.
+    for name in ("solid_001_von_mises.bp", "solid_mine.bp"):
+        (out / "fields" / name).mkdir(parents=True)
+        (out / "fields" / name / "md.0").write_text("data")
     # A fresh run stopped before its first checkpoint (as a kill would stop it).
     longer = membrane_case("time.t_end=0.5", "output.checkpoint_every=1000", "output.snapshot_times=[0.0, 0.01]")
     run = Run(longer, out)
+    assert sorted(p.name for p in (out / "fields").iterdir()) == ["solid_mine.bp"]
     assert not (out / "checkpoint.npz").exists() and not (out / "summary.toml").exists()
     assert sorted(p.name for p in out.glob("snapshot_*.npz")) == ["snapshot_000.npz", "snapshot_mine.npz"]
     run.series.close()
