@@ -45,10 +45,12 @@ def main():
         diff = f"{ratios[-1] - ratios[-2]:+.4f}" if len(ratios) > 1 else ""
         print(f"{n:>5}{ratios[-1]:>10.4f}{diff:>12}{float(np.interp(args.t, s['t'], s['area_drift'])) * 100:>11.4f}%"
               f"{time.perf_counter() - t0:>10.1f}")
-    d = np.abs(np.diff(ratios))
-    if len(d) >= 2 and np.all(d > 0):
-        order = -np.polyfit(np.log(args.n[1:]), np.log(d), 1)[0]
-        print(f"fitted order of the differences: {order:.2f}")
+    d = np.diff(ratios)
+    if len(d) >= 2 and not (np.all(d > 0) or np.all(d < 0)):
+        print("fitted order of the differences: none (they change sign: E/E0 is not monotone in n)")
+    elif len(d) >= 2:
+        order = -np.polyfit(np.log(args.n[1:]), np.log(np.abs(d)), 1)[0]
+        print(f"fitted order of the differences: {order:.2f}" + (" (none: they grow)" if order <= 0 else ""))
 
 
 if __name__ == "__main__":

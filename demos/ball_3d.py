@@ -3,7 +3,7 @@
 # Nothing in the Lai-Peskin loop knows the dimension: the fluid is a periodic $n^3$ grid, the
 # delta function is a product of three 1D kernels, and the solid is a tetrahedral gmsh ball
 # with the seed's generalised Neo-Hookean energy (no plane-strain embedding in 3D). The ball,
-# squeezed by 10% along $x_2$ ($u = (0, -\lambda (X_2 - c_2), 0)$), springs back and
+# squeezed by 10% along $x_2$ ($u = (0, \lambda (X_2 - c_2), 0)$, $\lambda = -1/10$), springs back and
 # oscillates, damped by the fluid.
 #
 # Run: `python demos/ball_3d.py`, or `mpirun -n 2 python demos/ball_3d.py` (the solid's mesh

@@ -7,11 +7,12 @@
 # $$ E = \frac{K}{2} \sum_a \frac{|X_{a+1} - X_a|^2}{\Delta s} $$
 #
 # pulls it inwards everywhere, but the fluid is incompressible: the enclosed area
-# $\pi a b = \pi/16$ cannot change, so the curve oscillates and settles to the circle of
-# radius $\sqrt{ab} = 1/4$. The same Lai-Peskin loop as the collagen study carries it:
-# only the structure differs (a few lines of numpy instead of the FE solid).
+# $\pi a b = \pi/16$ cannot change, so the curve oscillates about the circle of radius
+# $\sqrt{ab} = 1/4$, the viscosity damping it (at IBAMR's end time, t = 0.55, it is still
+# swinging: its shape mode has changed sign). The same Lai-Peskin loop as the collagen study
+# carries it: only the structure differs (a few lines of numpy instead of the FE solid).
 #
-# Run: `python demos/membrane_ellipse.py` (about a minute; `FSI_DEMO_QUICK=1` for seconds),
+# Run: `python demos/membrane_ellipse.py` (a few seconds; `FSI_DEMO_QUICK=1` for a shorter run),
 # under MPI as `mpirun -n 2 python demos/membrane_ellipse.py`.
 
 # +

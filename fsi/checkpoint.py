@@ -4,8 +4,8 @@ The file (``checkpoint.npz`` in the run's folder) holds the fluid velocity, the 
 positions, each rank's solid state, the step and time, the running sums and the number of
 series rows written. It is written to a temporary file, fsynced and renamed over the old
 one, so a kill at any moment leaves either the old or the new checkpoint, never a torn one.
-Resuming needs the same case and the same number of MPI ranks (each rank's solid state is
-its share of the distributed mesh).
+Resuming needs the same case (only time.t_end, time.max_steps and [output] may change) and
+the same number of MPI ranks (each rank's solid state is its share of the distributed mesh).
 """
 
 from __future__ import annotations

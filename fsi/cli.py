@@ -145,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("study", help="run a named study (collagen: the seed's Table 1)")
     s.add_argument("name", choices=["collagen"])
     s.add_argument("-o", "--output", required=True, help="output directory")
-    s.add_argument("--quick", action="store_true", help="a short, coarse form (about a minute)")
+    s.add_argument("--quick", action="store_true", help="a short, coarse form (n = 64, 0.3 ms: well under a minute)")
     s.add_argument("-j", "--jobs", type=int, default=2, help="cases run at once (default 2)")
     s.add_argument("--compare-schemes", action="store_true",
                    help="run the cases on both schemes (collocated/peskin4, staggered/cbs54) into "

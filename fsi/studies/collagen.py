@@ -36,9 +36,9 @@ TABLE1 = (
 # The defaults: n = 128 resolves the 0.2 cm fibril with 51 cells across and keeps the whole
 # study within minutes; 1 ms holds several oscillations. --quick: n = 64 for 0.3 ms.
 # The solid mesh: uniform at h/2 (markers at h/2, so fluid cannot pass between them), the
-# factorised tangent reused. A mesh graded inwards to h is 4-5x cheaper and keeps the smooth
-# ellipse variant's E/E0 within 1e-3, but the seed's jump inverts its elements near the jump
-# points at n = 128 (measured): the seed's boundary data needs the uniform mesh.
+# factorised tangent reused. A mesh graded inwards is 2-3x cheaper (to h or 3/4 h; it keeps
+# the smooth ellipse variant's E/E0 within 1e-3), but with the seed's state it moves E/E0 at
+# 0.28 ms by 0.006-0.028 (cases I, IV, V at n = 128; measured): the README's table.
 DEFAULT = {"fluid": {"n": 128}, "time": {"t_end": 1e-3}}
 QUICK = {"fluid": {"n": 64}, "time": {"t_end": 0.3e-3},
          "output": {"snapshot_times": [0.0, 0.07e-3, 0.14e-3, 0.28e-3]}}
