@@ -13,7 +13,9 @@ from fsi import config as cfg
 from fsi.coupling import CoupledSolver
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import oscillation_period, read_series
-from fsi.runner import run_case, stable_dt
+from fsi.ib import Markers
+from fsi.runner import run_case, shape_mode, stable_dt
+from fsi.structures import SpringMembrane, initial_displacement
 from fsi.studies import collagen
 
 
@@ -171,3 +173,66 @@ def test_a_users_material_runs_coupled(tmp_path):
     assert run_case(longer, tmp_path / "mine", resume=True, material=again)["steps"] > len(b["t"]) - 1
     with pytest.raises(ConfigError, match="an fsi.solid Material is required"):
         run_case(case, tmp_path / "x", material="neo-hookean")
+
+
+@pytest.mark.parametrize("scheme, kernel", [("collocated", "peskin4"), ("staggered", "cbs43")])
+def test_the_coupled_step_is_the_lai_peskin_step_written_out(scheme, kernel):
+    """CoupledSolver.step against the seed's section 2.3 spelled out with the public pieces:
+    X^{n+1/2} = X^n + dt/2 U(v^n; X^n); the forces there, spread from there; both fluid
+    substeps; X^{n+1} = X^n + dt U(v^{n+1/2}; X^{n+1/2}). The power identity cannot see the
+    order of these (it holds at any configuration); this can."""
+    grid = PeriodicGrid(32, 1.0, 2)
+    ns, ref = NavierStokes(grid, 1.0, 0.01, scheme=scheme), NavierStokes(grid, 1.0, 0.01, scheme=scheme)
+    membrane = SpringMembrane.ellipse((0.5, 0.5), (0.3, 0.2), 100, 1.0)
+    v0 = ns.project(np.random.default_rng(0).standard_normal(grid.vector_shape))
+    solver = CoupledSolver(ns, membrane, kernel, v0=v0)
+    dt = 0.5 * grid.h
+    X0 = solver.X.copy()
+    rep = solver.step(dt)
+    Xh = X0 + 0.5 * dt * Markers(grid, X0, kernel, scheme).interpolate(v0)
+    F = SpringMembrane(membrane.reference_positions, 1.0).forces(Xh)
+    at_half = Markers(grid, Xh, kernel, scheme)
+    vh, vn = ref.step(v0, at_half.spread(F), dt)
+    U = at_half.interpolate(vh)
+    assert np.abs(solver.X_half - Xh).max() <= 1e-14
+    assert np.abs(solver.X - (X0 + dt * U)).max() <= 1e-14
+    assert np.abs(solver.v - vn).max() <= 1e-13 * np.abs(vn).max()
+    assert rep.power_structure == pytest.approx(float(np.sum(F * U)), rel=1e-13)
+
+
+def test_membrane_forces_on_a_circle_match_the_closed_form():
+    """M springs of stiffness K/ds (ds = 2 pi/M) on a circle of radius R: each marker force (the
+    one that holds the membrane there; the fluid receives the opposite, inwards) points
+    outwards with magnitude K/ds 2 (1 - cos ds) R; the energy is K/2 M (2 R sin(ds/2))^2 / ds."""
+    M, R, K = 64, 0.3, 2.5
+    membrane = SpringMembrane.ellipse((0.5, 0.5), (R, R), M, K)
+    X = membrane.reference_positions
+    F, d, ds = membrane.forces(X), X - 0.5, 2 * math.pi / M
+    expect = K / ds * 2 * (1 - math.cos(ds)) * R
+    assert np.abs(np.sum(F * d, axis=1) / R - expect).max() <= 1e-12 * expect
+    assert np.abs(F[:, 0] * d[:, 1] - F[:, 1] * d[:, 0]).max() <= 1e-12 * expect * R  # radial
+    assert membrane.energy() == pytest.approx(0.5 * K * M * (2 * R * math.sin(ds / 2)) ** 2 / ds, rel=1e-12)
+
+
+def test_shape_mode_of_an_ellipse_has_its_sign():
+    """The series' shape column: (a^2 - b^2)/(a^2 + b^2) for an ellipse of semi-axes a (along x)
+    and b, sampled at uniform parameter; negative when it is longer along y."""
+    s = np.arange(50) * 2 * math.pi / 50
+    for a, b in ((0.35, 0.2), (0.2, 0.35)):
+        X = np.column_stack([0.5 + a * np.cos(s), 0.5 + b * np.sin(s)])
+        assert shape_mode(X, (0.5, 0.5)) == pytest.approx((a * a - b * b) / (a * a + b * b), rel=1e-12)
+
+
+def test_the_seed_pre_deformation_and_its_band_edge():
+    """The seed's u = (0, -c (X2 - c2)) where |X2 - c2| / r >= 1/sqrt 2, else 0: points at
+    45 degrees (as a mesh places them, with round-off) are on the compressed side, points just
+    inside are not; the ellipse variant compresses everywhere, uniform radially."""
+    r, c, k = 0.2, np.array([0.5, 0.5]), 0.1
+    angles = np.radians([0.0, 44.9, 45.0, 135.0, 225.0, 315.0, 60.0, 90.0, 270.0])
+    X = c + r * np.column_stack([np.cos(angles), np.sin(angles)])
+    u = initial_displacement(X, "seed", c, r, k)
+    squeezed = np.array([False, False, True, True, True, True, True, True, True])
+    assert np.array_equal(u[:, 0], np.zeros(len(X)))
+    assert np.array_equal(u[:, 1], np.where(squeezed, -k * (X[:, 1] - c[1]), 0.0))
+    assert np.array_equal(initial_displacement(X, "ellipse", c, r, k)[:, 1], -k * (X[:, 1] - c[1]))
+    assert np.array_equal(initial_displacement(X, "uniform", c, r, k), -k * (X - c))

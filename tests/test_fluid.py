@@ -618,3 +618,15 @@ def test_finite_input_whose_sums_overflow_raises_before_writing():
 def test_grid_refuses_bools_and_float_dims(kwargs, key):
     with pytest.raises(ValueError, match=f"^{key} must be"):
         PeriodicGrid(8, **kwargs)
+
+
+@pytest.mark.parametrize("dim, n, where", [(2, 10, 9), (2, 10, 0), (3, 12, 11)])
+def test_energetics_max_speed_anywhere_on_a_line(dim, n, where):
+    """max |v| is exact wherever on a grid line it lies: also past the kernel's last whole block
+    of 8 lanes (n not a multiple of 8), which a maximum at the line's start never reaches."""
+    grid = PeriodicGrid(n, 1.3, dim)
+    ns = NavierStokes(grid, 1.7, 0.03)
+    rng = np.random.default_rng(n + where)
+    v, f = rng.standard_normal(grid.vector_shape), rng.standard_normal(grid.vector_shape)
+    v[(1,) + (n // 2,) * (dim - 1) + (where,)] = 9.0
+    assert ns.energetics(v, f)[3] == float(np.sqrt(np.max(np.sum(v * v, axis=0))))

@@ -5,6 +5,7 @@ stability guards (each triggered by a crafted case, its message checked), and th
 checks (random case files on disk, by hypothesis).
 """
 
+import dataclasses
 import math
 import os
 import signal
@@ -21,7 +22,8 @@ from fsi import checkpoint
 from fsi import config as cfg
 from fsi.errors import ConfigError, FsiError, InstabilityError, SolidSolveError
 from fsi.io import read_series
-from fsi.runner import COLUMNS, Run, run_case, stable_dt
+from fsi.runner import COLUMNS, Run, run_case, shape_mode, stable_dt
+from fsi.structures import enclosed_area
 from fsi.studies import collagen
 
 MPIRUN = ["mpirun", "-n", "2"]
@@ -636,3 +638,27 @@ def test_study_never_reports_an_earlier_studys_summary(tmp_path):
     with pytest.raises(ConfigError, match=r"name: the cases of a study need distinct names, got \['m'\]"):
         batch.run_cases([ok, ok], tmp_path / "twice")
     assert not (tmp_path / "twice" / "m").exists()
+
+
+def test_a_series_row_is_of_the_midpoint_configuration(tmp_path):
+    """Each row is at t^{n+1/2}, where the solid is solved: its area and shape are of X^{n+1/2},
+    not of the X^{n+1} the step ends at."""
+    run = Run(membrane_case("time.t_end=0.01"), tmp_path)
+    run.execute()
+    s, Xh = read_series(tmp_path / "series.csv"), run.solver.X_half
+    assert s["t"][-1] == pytest.approx(run.solver.t - 0.5 * run.dt, rel=1e-12)
+    assert s["area"][-1] == pytest.approx(enclosed_area(Xh, run.centre), rel=1e-12)
+    assert s["shape"][-1] == pytest.approx(shape_mode(Xh, run.centre), rel=1e-12, abs=1e-15)
+    assert s["area"][-1] != pytest.approx(enclosed_area(run.solver.X, run.centre), rel=1e-12)
+
+
+def test_the_cfl_guard_trips_at_its_limit(tmp_path):
+    """max|v| dt/h just under time.cfl_limit passes the step check, just over it stops the run
+    (the far-too-large-dt tests do not place the threshold)."""
+    run = Run(membrane_case("time.t_end=0.01"), tmp_path)
+    rep = run.solver.step(run.dt)
+    speed = run.case.time.cfl_limit * run.grid.h / run.dt
+    run._check(dataclasses.replace(rep, max_speed=0.99 * speed), "membrane: step 1")
+    with pytest.raises(InstabilityError, match="exceeds time.cfl_limit"):
+        run._check(dataclasses.replace(rep, max_speed=1.01 * speed), "membrane: step 1")
+    run.series.close()
