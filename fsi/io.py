@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import csv
+import io
 import math
 import os
 from pathlib import Path
@@ -100,8 +101,16 @@ class PVDCollection:
 
 def save_snapshot(path, **arrays):
     """An npz of what a figure needs at one time (plotting reads these, never the solver)."""
+    # Zipped in memory, then written in one go: a write that fails (a full disk) raises once,
+    # naming the file, instead of numpy's ZipFile failing again when it is collected.
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in arrays.items()})
     tmp = Path(str(path) + ".tmp.npz")
-    np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in arrays.items()})
+    try:
+        tmp.write_bytes(buf.getbuffer())
+    except OSError as e:
+        tmp.unlink(missing_ok=True)  # no half-written litter (it takes room)
+        raise OSError(e.errno, e.strerror, str(path)) from None
     os.replace(tmp, path)
 
 

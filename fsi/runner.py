@@ -259,6 +259,7 @@ class Run:
         spacing = case.ib.sample_spacing * self.grid.h if case.ib.sample_spacing > 0 else None
         self.solver = CoupledSolver(self.ns, self.structure, case.ib.kernel, X0=X0, sample_spacing=spacing)
         self.dissipated = 0.0
+        self.checkpointed = None  # the step of this run's last checkpoint
         self.rows = 0  # data rows in series.csv
         self.snapshots = 0
         self.snap_times: list[float] = []  # the times of the snapshots written
@@ -315,6 +316,7 @@ class Run:
         self.structure.set_state(mine)
         self.dissipated, self.rows, self.snapshots = float(st["dissipated"]), int(st["rows"]), int(st["snapshots"])
         self.E0, self.A0 = float(st["E0"]), float(st["A0"])
+        self.checkpointed = s.step_index
         if self.rank == 0:
             checkpoint.truncate_series(self.out / "series.csv", self.rows)
             self.series = SeriesWriter(self.out / "series.csv", COLUMNS, append=True)
@@ -337,6 +339,7 @@ class Run:
                          A0=self.A0, snapshot_times=np.array(self.snap_times, dtype=float),
                          snapped_until=self.snapped_until, material=self.fingerprint,
                          case=_physics(self.case, self.material))
+        self.checkpointed = s.step_index  # on file now (rank 0 wrote it or raised)
 
     # -- output ------------------------------------------------------------------------
     def _global(self, x):
@@ -444,6 +447,7 @@ class Run:
             handlers = {}
         progress = _Progress(case.name, self.n_steps * dt, case.output.progress_seconds, self.rank)
         t_start, ratio, last = s.t, math.nan, None
+        where = f"{case.name}: step {s.step_index + 1}, t = {s.t + 0.5 * dt:.6e} s"  # the step under way
         try:
             while s.step_index < self.n_steps:
                 n = s.step_index + 1
@@ -487,6 +491,11 @@ class Run:
         except (InstabilityError, SolidSolveError) as e:
             self.write_checkpoint(before)  # the last good state: the failed step was not committed
             raise type(e)(f"{e}\n(output so far and a checkpoint of step {s.step_index} are in {self.out})") from e
+        except OSError as e:  # a full disk, a quota: no new checkpoint (it would fail too)
+            kept = (f"and its checkpoint of step {self.checkpointed}; make room and continue with --resume "
+                    f"{self.out}" if self.checkpointed is not None else "(no checkpoint yet: run it again)")
+            raise FsiError(f"{where}: writing the output failed ({e}); what was written stays in {self.out}, "
+                           f"{kept}") from e
         finally:
             for sig, h in handlers.items():
                 signal.signal(sig, h)

@@ -662,3 +662,33 @@ def test_the_cfl_guard_trips_at_its_limit(tmp_path):
     with pytest.raises(InstabilityError, match="exceeds time.cfl_limit"):
         run._check(dataclasses.replace(rep, max_speed=1.01 * speed), "membrane: step 1")
     run.series.close()
+
+
+def test_a_full_disk_stops_the_run_with_its_step_and_loses_nothing(tmp_path):
+    """A write fails for real mid-run (a snapshot's file is /dev/full, which refuses every write
+    with ENOSPC, as a full disk does): the run stops with one line naming the step, the cause
+    and the checkpoint kept; resumed once there is room, the series is the uninterrupted run's
+    bitwise, and the snapshot is taken."""
+    case = membrane_case("time.t_end=0.5", "output.checkpoint_every=20", "output.snapshot_times=[0.0, 0.1, 0.3]")
+    path = write_case(tmp_path, case)
+    run_case(case, tmp_path / "whole")
+    out = tmp_path / "out"
+    out.mkdir()
+    full = out / "snapshot_002.npz.tmp.npz"  # where save_snapshot writes before its rename
+    full.symlink_to("/dev/full")
+    failed = run_cli("run", str(path), "-o", str(out))
+    err = failed.stderr
+    assert failed.returncode == 2 and "Traceback" not in err, err
+    with np.load(out / checkpoint.NAME) as z:
+        step = int(z["step"])
+    rows = data_rows(out / "series.csv")  # row 0 (t = 0) and steps 1 .. n: step n took the snapshot
+    assert 0 < step < rows - 1 and f": step {rows - 1}, t = " in err
+    assert f"writing the output failed ([Errno 28] No space left on device: '{out / 'snapshot_002.npz'}')" in err
+    assert f"its checkpoint of step {step}; make room and continue with --resume {out}" in err
+    assert err.count("\n") == 2  # the progress line and the error: no traceback of numpy's either
+    assert not full.is_symlink()  # the half-written file removed (here: the link; so there is room)
+    done = run_cli("run", str(path), "--resume", str(out))
+    assert done.returncode == 0, done.stderr
+    assert_series_equal(out / "series.csv", tmp_path / "whole" / "series.csv", rtol=0)
+    assert sorted(p.name for p in out.glob("snapshot_*")) == ["snapshot_000.npz", "snapshot_001.npz",
+                                                               "snapshot_002.npz"]
