@@ -591,6 +591,22 @@ def test_an_energy_not_frame_indifferent_warns():
         QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 2, 2), Material(psi=linear, name="small"))
 
 
+def test_frame_indifference_is_judged_by_the_rotations_the_solid_has():
+    """An energy of F's in-plane block (2D users write J as F00 F11 - F01 F10) is objective under
+    the rotations about x3 that a plane-strain solid has: no warning in 2D; in 3D it is not."""
+    import warnings
+
+    def in_plane(F, mu=1.0, lam=2.0):
+        J = F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]
+        I1 = F[0, 0] ** 2 + F[0, 1] ** 2 + F[1, 0] ** 2 + F[1, 1] ** 2
+        return mu / 2 * (I1 - 2) - mu * ufl.ln(J) + lam / 2 * ufl.ln(J) ** 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 2, 2), Material(psi=in_plane, name="plane"))
+    with pytest.warns(UserWarning, match="'plane' is not frame-indifferent"):
+        QuasiStaticSolid(create_unit_cube(MPI.COMM_WORLD, 1, 1, 1), Material(psi=in_plane, name="plane"))
+
+
 def test_material_parameters_must_be_numbers():
     with pytest.raises(ConfigError, match=r"E = '1e6' is invalid: need a number .*got str"):
         NeoHookean(E="1e6", nu=0.3)

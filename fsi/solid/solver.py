@@ -80,8 +80,12 @@ def _rotation(axis, angle):
     return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * K @ K
 
 
-# R F for a rotation R about a general axis: a frame-indifferent psi gives psi(R F) = psi(F).
-_ROTATED_F = _rotation((1.0, 2.0, 3.0), 0.7) @ _FINGERPRINT_F
+# (F, R F) for a rotation R: a frame-indifferent psi gives psi(R F) = psi(F). In 3D a general F
+# and axis; in 2D a plane-strain F (F33 = 1) and R about x3, the motions a 2D solid has (an
+# energy of F's in-plane block is objective there, and need not be under other rotations).
+_PLANE_F = np.array([[1.1, 0.13, 0.0], [-0.07, 0.95, 0.0], [0.0, 0.0, 1.0]])
+_OBJECTIVITY_PROBE = {3: (_FINGERPRINT_F, _rotation((1.0, 2.0, 3.0), 0.7) @ _FINGERPRINT_F),
+                      2: (_PLANE_F, _rotation((0.0, 0.0, 1.0), 0.7) @ _PLANE_F)}
 
 
 def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
@@ -109,17 +113,17 @@ def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
     G = ufl.variable(fem.Constant(msh, _FINGERPRINT_F))
     psi_G = material.psi(G)
     P_G = ufl.diff(psi_G, G)
-    psi_RG = material.psi(fem.Constant(msh, _ROTATED_F))
-    probe = ufl.as_vector([psi, shear] + [P[i, j] for i in range(3) for j in range(3)]
-                          + [psi_G] + [P_G[i, j] for i in range(3) for j in range(3)] + [psi_RG])
     tdim = msh.topology.dim
+    Fo, RFo = (material.psi(fem.Constant(msh, F)) for F in _OBJECTIVITY_PROBE[tdim])
+    probe = ufl.as_vector([psi, shear] + [P[i, j] for i in range(3) for j in range(3)]
+                          + [psi_G] + [P_G[i, j] for i in range(3) for j in range(3)] + [Fo, RFo])
     V0 = compat.function_space(msh, "DG", 0)
     # Compiled on every rank (a collective), evaluated where there is a cell.
     expr = compat.expression(probe, compat.interpolation_points(V0))
     local = (compat.eval_expression(expr, msh, [0])[0]
              if msh.topology.index_map(tdim).size_local > 0 else None)
     values = next(v for v in comm.allgather(local) if v is not None)  # the same on every rank
-    fingerprint, psi_rotated, values = values[11:21].copy(), values[21], values[:11]
+    fingerprint, (psi_F, psi_rotated), values = values[11:21].copy(), values[21:23], values[:11]
     psi0, mu0, P0 = values[0], values[1], np.abs(values[2:]).max()
     if not np.all(np.isfinite(values)):
         raise ConfigError(f"material {name!r}: psi or its derivatives are not finite at F = I (psi = {psi0}, "
@@ -133,10 +137,10 @@ def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
         warnings.warn(f"material {name!r} is not stress-free or not zero at F = I (max |P(I)| = {P0:.3e}, "
                       f"psi(I) = {psi0:.3e}, modulus {modulus:.3e}): a pre-stressed reference, or a "
                       f"forgotten term (e.g. the J^(-2/3) of Ibar1, or the -3)?", stacklevel=3)
-    psi_F = fingerprint[0]
     if abs(psi_rotated - psi_F) > 1e-8 * (abs(psi_F) + 1e-2 * modulus):
+        rotation = "about x3 (of a plane-strain F) " if tdim == 2 else ""
         warnings.warn(f"material {name!r} is not frame-indifferent: psi(R F) = {psi_rotated:.6g} but psi(F) = "
-                      f"{psi_F:.6g} for a rotation R (at a fixed F != I), so a rigid rotation would strain "
+                      f"{psi_F:.6g} for a rotation R {rotation}(at a fixed F != I), so a rigid rotation would strain "
                       f"it; write psi through C = F^T F or its invariants (a small-strain energy of "
                       f"sym(F - I) is not objective)", stacklevel=3)
     return float(modulus), fingerprint
