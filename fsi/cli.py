@@ -238,6 +238,8 @@ def main(argv=None) -> int:
     _setup_logging()
     agree = _error_agreement()
     try:
+        if solid_options:
+            petsc_options.check("solid_")  # a refused option is said now, before any set-up
         return args.func(args)
     except FsiError as e:
         if agree is not None:

@@ -37,3 +37,32 @@ def split(words, prefix: str) -> tuple[list[tuple[str, str | None]], list[str]]:
             rest.append(word)
             i += 1
     return pairs, rest
+
+
+def refusal(error, prefix: str) -> str:
+    """What a PETSc.Error from setFromOptions says, as one line naming the options of ``prefix``
+    (PETSc's own last lines: e.g. "Unable to find requested PC type bogus")."""
+    from petsc4py import PETSc
+
+    given = [f"-{k}" + ("" if v in (None, "") else f" {v}")
+             for k, v in PETSc.Options().getAll().items() if k.startswith(prefix)]
+    lines = [ln.split("] ", 1)[-1].strip() for ln in str(error).splitlines()[1:]]
+    reason = next((ln for ln in reversed(lines) if ln), str(error))
+    return f"PETSc refused the options -{prefix}... ({' '.join(sorted(given))}): {reason}"
+
+
+def check(prefix: str) -> None:
+    """Raise ConfigError now if PETSc refuses the options of ``prefix`` in its database (a
+    throwaway serial SNES reads them): before any set-up, not after the mesh and the FFTs."""
+    from petsc4py import PETSc
+
+    from fsi.errors import ConfigError
+
+    snes = PETSc.SNES().create(PETSc.COMM_SELF)
+    try:
+        snes.setOptionsPrefix(prefix)
+        snes.setFromOptions()
+    except PETSc.Error as e:
+        raise ConfigError(refusal(e, prefix)) from None
+    finally:
+        snes.destroy()

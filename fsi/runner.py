@@ -107,8 +107,18 @@ def stable_dt(case: cfg.Case) -> float:
 
 
 def time_step(case: cfg.Case) -> float:
-    """The run's dt: ``time.dt``, or with ``"auto"`` ``time.safety`` x :func:`stable_dt`."""
-    return case.time.safety * stable_dt(case) if case.time.dt == "auto" else case.time.dt
+    """The run's dt: ``time.dt``, or with ``"auto"`` ``time.safety`` x :func:`stable_dt`; a
+    ConfigError when it is not a positive number, or longer than the run (time.t_end)."""
+    auto = case.time.dt == "auto"
+    dt = case.time.safety * stable_dt(case) if auto else case.time.dt
+    what = (f"the auto time.dt (time.safety x the stability estimate, from the solid's stiffness, "
+            f"fluid.density and fluid.n) = {dt:.6g} s" if auto else f"time.dt = {dt!r} s")
+    if not (math.isfinite(dt) and dt > 0):
+        raise ConfigError(f"{what} is not a positive finite number: check those values' magnitudes")
+    if dt > case.time.t_end:
+        raise ConfigError(f"{what} is longer than time.t_end = {case.time.t_end!r} s: the run would be one "
+                          f"step past its end or none; give a longer time.t_end or a smaller time.dt")
+    return dt
 
 
 def _check_material(case: cfg.Case, material):
@@ -423,8 +433,8 @@ class Run:
         excess = gaps / self.max_gap
         if np.max(excess) > 1:
             k = np.argmax(excess)
-            raise _located(where, f"neighbouring markers are {gaps[k] / h:.3g} h apart (more than "
-                           f"{self.max_gap[k] / h:.3g} h: ib.max_marker_gap = {self.case.ib.max_marker_gap} h "
+            raise _located(where, f"neighbouring markers are {gaps[k] / h:.4g} h apart (more than "
+                           f"{self.max_gap[k] / h:.4g} h: ib.max_marker_gap = {self.case.ib.max_marker_gap} h "
                            f"or twice the pair's initial gap): fluid leaks through the boundary; use a "
                            f"finer solid.spacing, or a smaller time.dt = {self._smaller_dt(2):.3e} "
                            f"if the boundary is being torn")

@@ -71,6 +71,22 @@ def test_solid_petsc_options_pass_through(tmp_path):
         assert bad.returncode == 2 and f"unrecognized arguments: {extra[-1]}" in bad.stderr, extra
 
 
+def test_petsc_options_it_refuses_fail_before_running(tmp_path):
+    """A solid option PETSc refuses (a misspelt type, a bad number, a type with no value) is one
+    line naming it and PETSc's reason, before any set-up (it was a PETSc traceback after the mesh
+    and the FFTs)."""
+    case = tmp_path / "c.toml"
+    case.write_text(fsi_cli("case", "I").stdout)
+    for option, reason in ((["-solid_pc_type", "bogus"], "Unable to find requested PC type bogus"),
+                           (["-solid_snes_max_it", "abc"], "Input string abc has no integer value"),
+                           (["-solid_ksp_type"], "Unable to find requested KSP type")):
+        out = fsi_cli("run", str(case), "-o", str(tmp_path / "out"), *option)
+        assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+        assert out.stderr.startswith(f"fsi: error: PETSc refused the options -solid_... ({' '.join(option)}): "
+                                     f"{reason}"), out.stderr
+        assert not (tmp_path / "out").exists()
+
+
 def test_bad_case_fails_before_running(tmp_path):
     case = tmp_path / "c.toml"
     case.write_text('[solid]\nE = -1.0\n')

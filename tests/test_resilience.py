@@ -692,3 +692,16 @@ def test_a_full_disk_stops_the_run_with_its_step_and_loses_nothing(tmp_path):
     assert_series_equal(out / "series.csv", tmp_path / "whole" / "series.csv", rtol=0)
     assert sorted(p.name for p in out.glob("snapshot_*")) == ["snapshot_000.npz", "snapshot_001.npz",
                                                                "snapshot_002.npz"]
+
+
+@pytest.mark.parametrize("sets, match", [
+    (["time.dt=1e300"], r"time\.dt = 1e\+300 s is longer than time\.t_end = 0\.001 s"),
+    (["time.dt=1e-4", "time.t_end=2e-5"], r"time\.dt = 0\.0001 s is longer than time\.t_end = 2e-05 s"),
+    (["time.t_end=1e-16"], r"the auto time\.dt .* is longer than time\.t_end = 1e-16 s"),
+    (["fluid.density=1e-320"], r"the auto time\.dt .* = 0 s is not a positive finite number")])
+def test_a_time_step_longer_than_the_run_or_not_positive_is_refused(tmp_path, sets, match):
+    """Before anything is written (a run of no step crashed in its progress report, after its
+    first outputs)."""
+    with pytest.raises(ConfigError, match=match):
+        Run(collagen_case(*sets), tmp_path / "out")
+    assert not (tmp_path / "out").exists()

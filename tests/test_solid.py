@@ -607,6 +607,22 @@ def test_frame_indifference_is_judged_by_the_rotations_the_solid_has():
         QuasiStaticSolid(create_unit_cube(MPI.COMM_WORLD, 1, 1, 1), Material(psi=in_plane, name="plane"))
 
 
+def test_petsc_options_it_refuses_are_a_config_error():
+    """A library user's options under the solid's prefix that PETSc refuses: a ConfigError with
+    PETSc's reason, not a PETSc.Error traceback."""
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    opts.setValue("bad_pc_type", "bogus")
+    try:
+        with pytest.raises(ConfigError, match=r"^PETSc refused the options -bad_\.\.\. \(-bad_pc_type bogus\): "
+                                              r"Unable to find requested PC type bogus$"):
+            QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 2, 2), NeoHookean(E=1.0, nu=0.3),
+                             petsc_prefix="bad_")
+    finally:
+        opts.delValue("bad_pc_type")
+
+
 def test_material_parameters_must_be_numbers():
     with pytest.raises(ConfigError, match=r"E = '1e6' is invalid: need a number .*got str"):
         NeoHookean(E="1e6", nu=0.3)

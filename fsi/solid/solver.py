@@ -438,11 +438,16 @@ class QuasiStaticSolid:
             pc.setFactorSolverType("mumps")
         else:
             raise ConfigError("a parallel solid needs PETSc with SuperLU_DIST or MUMPS for its LU solves")
+        refused = None
         try:
             snes.setFromOptions()  # the command line (-solid_...) overrides the defaults above
+        except PETSc.Error as e:
+            refused = e
         finally:
             if default_search:
                 opts.delValue(key)
+        if refused is not None:  # named once the default above is out of the options again
+            raise ConfigError(petsc_options.refusal(refused, prefix)) from None
         # -<prefix>snes_max_it wins over max_iterations, which the convergence test reads too.
         self.max_iterations = int(snes.getTolerances()[3])
         self.snes = snes
