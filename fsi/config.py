@@ -354,6 +354,8 @@ def load_case(path, overrides=()) -> Case:
         data = tomllib.loads(raw.decode("utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"case file {str(path)!r} does not exist") from None
+    except OSError as e:  # a folder, no permission
+        raise ConfigError(f"case file {str(path)!r} cannot be read: {e.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         msg = str(e)
         if msg.endswith("(at end of document)"):  # an unclosed array or table: where the file ends

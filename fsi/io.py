@@ -16,6 +16,23 @@ from pathlib import Path
 
 import numpy as np
 
+from fsi.errors import FsiError
+
+
+def make_folder(path) -> Path:
+    """``-o``'s folder, made if missing; an FsiError naming it and why it cannot be (an empty
+    name, a file of that name, no permission) instead of an OSError's traceback."""
+    if not str(path).strip():
+        raise FsiError("-o '': give a folder name (. for this one)")
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise FsiError(f"-o {path}: not a folder (a file of that name exists)") from None
+    except OSError as e:
+        raise FsiError(f"-o {path}: cannot make the folder: {e.strerror}") from None
+    return path
+
 
 class SeriesWriter:
     """Appends rows of named floats to ``series.csv``; one ``write`` call per line."""

@@ -25,7 +25,8 @@ from fsi import config as cfg
 from fsi.coupling import CoupledSolver
 from fsi.errors import ConfigError, FsiError, InstabilityError, SolidSolveError
 from fsi.fluid import NavierStokes, PeriodicGrid
-from fsi.io import PVDCollection, SeriesWriter, oscillation_period, read_series, save_snapshot, write_vti
+from fsi.io import (PVDCollection, SeriesWriter, make_folder, oscillation_period, read_series, save_snapshot,
+                    write_vti)
 from fsi.structures import FESolid, SpringMembrane, enclosed_area, initial_displacement
 
 log = logging.getLogger("fsi")
@@ -233,10 +234,7 @@ class Run:
         # until the set-up has succeeded: a refused run leaves the earlier one's output whole.
         resumed = self._resumable() if resume else None
         if self.rank == 0:
-            try:
-                self.out.mkdir(parents=True, exist_ok=True)
-            except (FileExistsError, NotADirectoryError):
-                raise FsiError(f"-o {self.out}: not a folder (a file of that name exists)") from None
+            make_folder(outdir)
         self.wall0 = time.perf_counter()
         self.grid = PeriodicGrid(fl.n, fl.length, fl.dim)
         if self.comm.size > 1:  # the fluid grid in slabs over the ranks (P = 1: today's serial stepper)

@@ -87,6 +87,25 @@ def test_petsc_options_it_refuses_fail_before_running(tmp_path):
         assert not (tmp_path / "out").exists()
 
 
+def test_unusable_paths_are_one_line_errors(tmp_path):
+    """A case file that is a folder, an -o that cannot be made (no such parent, a file of that
+    name, an empty name) for fsi run and fsi study alike: one line, no traceback, nothing run."""
+    case = tmp_path / "c.toml"
+    case.write_text(fsi_cli("case", "I", "--set", "fluid.n=32").stdout)
+    (tmp_path / "afile").write_text("mine")
+    for args, message in (
+            (["run", str(tmp_path), "-o", "x"], f"case file '{tmp_path}' cannot be read: Is a directory"),
+            (["run", str(case), "-o", "/proc/x"], "-o /proc/x: cannot make the folder: No such file or directory"),
+            (["run", str(case), "-o", ""], "-o '': give a folder name"),
+            (["study", "collagen", "--quick", "-o", str(tmp_path / "afile")],
+             f"-o {tmp_path / 'afile'}: not a folder (a file of that name exists)"),
+            (["study", "collagen", "--quick", "-o", "/proc/xx"], "-o /proc/xx: cannot make the folder")):
+        out = fsi_cli(*args, cwd=tmp_path)
+        assert out.returncode == 2 and out.stderr.startswith(f"fsi: error: {message}"), (args, out.stderr)
+        assert out.stderr.count("\n") == 1, out.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "c.toml"]
+
+
 def test_bad_case_fails_before_running(tmp_path):
     case = tmp_path / "c.toml"
     case.write_text('[solid]\nE = -1.0\n')

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from fsi import config as cfg
 from fsi.errors import ConfigError
+from fsi.io import make_folder
 
 
 def _error_line(path: Path) -> str:
@@ -54,8 +55,7 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     ``fsi run`` command line."""
     from fsi.runner import time_step
 
-    out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_folder(outdir)
     def folder(key, case):  # where a case runs, relative to outdir
         return str(Path(key) / case.name) if key else case.name
 
