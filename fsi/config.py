@@ -185,7 +185,10 @@ class IBConfig(_Section):
 
     SECTION = "ib"
     kernel: str = "peskin4"
-    max_marker_gap: float = 1.0
+    # 2 h: the collocated scheme's grid-scale boundary noise stretches a FE boundary's marker
+    # spacing from h/2 to about h within 0.15 ms (1.0 stopped the default case at step 236 of
+    # 987; measured), while facet sampling keeps bridge points within 3/4 h along the facets.
+    max_marker_gap: float = 2.0
     # 3/4 h: above the meshes' own boundary spacing (h/2 by default, facets up to ~0.6 h), so only
     # facets the deformation stretched are sampled (measured: the seed's jump facets).
     sample_spacing: float = 0.75

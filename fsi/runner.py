@@ -547,7 +547,7 @@ class Run:
 _OUTPUTS = re.compile(r"(checkpoint\.npz(\.tmp)?|summary\.toml|series\.csv|fluid\.pvd|snapshot_\d{3,}\.npz"
                       r"|fields/(fluid_\d{3,}\.vti|solid_\d{3,}\.(xdmf|h5)))")
 # The VTX folders beside the XDMF files where dolfinx has ADIOS2 (fsi.solid.output).
-_OUTPUT_FOLDERS = re.compile(r"fields/solid_\d{3,}_(displacement|cauchy_stress|von_mises)\.bp")
+_OUTPUT_FOLDERS = re.compile(r"fields/solid_\d{3,}_(displacement|cells|cauchy_stress|von_mises)\.bp")
 
 
 def _clear_outputs(out: Path):

@@ -705,3 +705,12 @@ def test_a_time_step_longer_than_the_run_or_not_positive_is_refused(tmp_path, se
     with pytest.raises(ConfigError, match=match):
         Run(collagen_case(*sets), tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_the_default_case_runs_to_its_end(tmp_path):
+    """`fsi case default` as it is (n = 128, 1 ms, ~2.5 min): with the old leak guard of 1 h its
+    boundary noise stopped it at step 236 of 987."""
+    summary = run_case(cfg.Case(), tmp_path)
+    assert summary["steps"] == 987 and summary["ratio_end"] > 0
+    assert data_rows(tmp_path / "series.csv") == 988

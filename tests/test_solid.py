@@ -407,6 +407,7 @@ def test_inverted_configuration_restores_state():
         solid.solve(ub[:-1])
 
 
+@pytest.mark.mpi
 def test_meshes_3d_and_output(tmp_path):
     b = ball_mesh(spacing=0.15, comm=MPI.COMM_WORLD)
     assert b.dim == 3 and np.all(b.facet_tags.values == 1)
@@ -430,7 +431,7 @@ def test_meshes_3d_and_output(tmp_path):
         import dolfinx
 
         bp = sorted(p.name for p in Path(path).parent.glob("solid_*.bp"))
-        want = ["solid_cauchy_stress.bp", "solid_displacement.bp", "solid_von_mises.bp"]
+        want = ["solid_cells.bp", "solid_displacement.bp"]
         assert bp == (want if dolfinx.common.has_adios2 else []), bp
         assert data["triangles"].shape[1] == 3 and len(data["von_mises"]) == len(data["triangles"])
         assert np.all(data["von_mises"] > 0)
@@ -441,11 +442,49 @@ def test_meshes_3d_and_output(tmp_path):
     from fsi.solid.output import _fields
 
     f = _fields(solid)
-    sig = f.sigma.x.array.reshape(-1, 3, 3)
+    sig = f._sigma.x.array.reshape(-1, 3, 3)
     assert np.min(np.abs(sig[:, 2, 2])) > 0 and np.allclose(sig[:, :2, 2], 0) and np.allclose(sig[:, 2, :2], 0)
     dev = sig - np.trace(sig, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
     vm = np.sqrt(1.5 * np.sum(dev * dev, axis=(1, 2)))
     assert np.allclose(vm, f.vm.x.array, rtol=1e-12, atol=0)
+    # And in the file: each stress component and von Mises one value a cell, and von Mises the
+    # components' (dolfinx 0.5.2 wrote a DG0 tensor on a 2D mesh as node data, wrong values).
+    cells = m.mesh.topology.index_map(2).size_global
+    if MPI.COMM_WORLD.rank == 0:
+        written = _xdmf_cell_fields(path, time_index=1)
+        assert sorted(written) == ["stress_xx", "stress_xy", "stress_xz", "stress_yy", "stress_yz", "stress_zz",
+                                   "von_mises"]
+        assert all(a.shape == (cells,) for a in written.values())
+        xx, yy, zz, xy = (written[f"stress_{c}"] for c in ("xx", "yy", "zz", "xy"))
+        assert np.min(np.abs(zz)) > 0 and np.all(written["stress_xz"] == 0) and np.all(written["stress_yz"] == 0)
+        vm_file = np.sqrt(0.5 * ((xx - yy) ** 2 + (yy - zz) ** 2 + (zz - xx) ** 2) + 3 * xy ** 2)
+        np.testing.assert_allclose(vm_file, written["von_mises"], rtol=1e-12)
+    mine = np.concatenate(MPI.COMM_WORLD.allgather(f.vm.x.array[:m.mesh.topology.index_map(2).size_local]))
+    if MPI.COMM_WORLD.rank == 0:
+        np.testing.assert_array_equal(np.sort(written["von_mises"]), np.sort(mine))
+
+
+def _xdmf_cell_fields(path, time_index):
+    """{name: values} of the cell-centred attributes at one time of a dolfinx XDMF file (read
+    from its XML and HDF5: ParaView's view of it); a node-centred one fails."""
+    import xml.etree.ElementTree as ET
+
+    import h5py
+
+    grids = [g for g in ET.parse(path).iter("Grid") if g.find("Time") is not None]
+    times = sorted({g.find("Time").get("Value") for g in grids}, key=float)
+    out = {}
+    for g in grids:
+        if g.find("Time").get("Value") != times[time_index]:
+            continue
+        for a in g.iter("Attribute"):
+            if a.get("Center") != "Cell":
+                assert a.get("Name") == "displacement", (a.get("Name"), a.get("Center"))
+                continue
+            h5, dataset = a.find("DataItem").text.strip().split(":")
+            with h5py.File(Path(path).parent / h5) as fh:
+                out[a.get("Name")] = np.asarray(fh[dataset]).ravel()
+    return out
 
 
 

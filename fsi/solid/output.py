@@ -13,30 +13,50 @@ from fsi.solid.solver import cauchy_stress, von_mises
 
 
 class _Fields:
-    """Displacement on the mesh's P1 nodes, Cauchy stress (3x3) and von Mises per cell.
+    """Displacement on the mesh's P1 nodes; per cell the Cauchy stress's six components and von
+    Mises.
 
-    P1 and DG0 because XDMF writes only fields matching the mesh geometry (or cell
-    data) at both dolfinx versions; the expressions are compiled once.
+    P1 and DG0 because XDMF writes only fields matching the mesh geometry (or cell data) at
+    both dolfinx versions; the stress as scalars because dolfinx 0.5.2's XDMF writes a DG0
+    (3, 3) tensor on a 2D mesh as node data, one cell's value at each node, none of them its
+    own (measured). The whole tensor also in 2D: plane strain has sigma_zz != 0, which von
+    Mises (and a pressure) computed from the file need. The expressions are compiled once.
     """
+
+    COMPONENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
 
     def __init__(self, solid):
         msh, dim = solid.mesh.mesh, solid.dim
         self.solid = solid
         self.u1 = fem.Function(compat.function_space(msh, "Lagrange", 1, (dim,)),
                                name="displacement")
-        # The whole 3x3 stress also in 2D: plane strain has sigma_zz != 0, which von Mises
-        # (and a pressure) computed from the file need.
         W = compat.function_space(msh, "DG", 0, (3, 3))
         S = compat.function_space(msh, "DG", 0)
-        self.sigma = fem.Function(W, name="cauchy_stress")
+        self._sigma = fem.Function(W)
+        self.stress = [fem.Function(S, name=f"stress_{c}") for c in self.COMPONENTS]
         self.vm = fem.Function(S, name="von_mises")
+        # Each component copied from the tensor (one expression, not six): S's dof of a cell
+        # takes W's block of the same cell.
+        self._pick = [3 * "xyz".index(c[0]) + "xyz".index(c[1]) for c in self.COMPONENTS]
+        tdim = msh.topology.dim
+        cells = msh.topology.index_map(tdim).size_local + msh.topology.index_map(tdim).num_ghosts
+        self._from = np.empty(cells, dtype=np.int64)
+        self._from[compat.adjacency_array(S.dofmap.list, cells)[:, 0]] = compat.adjacency_array(W.dofmap.list,
+                                                                                             cells)[:, 0]
         sig3 = cauchy_stress(solid.material, solid.u)
         self._sig = compat.expression(sig3, compat.interpolation_points(W))
         self._vm = compat.expression(von_mises(sig3), compat.interpolation_points(S))
 
+    @property
+    def cell_fields(self):
+        return [*self.stress, self.vm]
+
     def update(self):
         self.u1.interpolate(self.solid.u)
-        self.sigma.interpolate(self._sig)
+        self._sigma.interpolate(self._sig)
+        sig = self._sigma.x.array.reshape(-1, 9)[self._from]
+        for f, k in zip(self.stress, self._pick):
+            f.x.array[:] = sig[:, k]
         self.vm.interpolate(self._vm)
 
 
@@ -50,8 +70,9 @@ def _fields(solid):
 
 class SolidOutput:
     """An XDMF file opened once; ``write(t)`` appends the solid's fields at time t. Where
-    dolfinx has ADIOS2 (Debian 13's does, Debian 12's does not) each field also goes to a VTX
-    folder beside it, ``<stem>_<field>.bp`` (one writer a field: VTX wants one element a file)."""
+    dolfinx has ADIOS2 (Debian 13's does, Debian 12's does not) they also go to VTX folders
+    beside it (VTX wants one element a file): ``<stem>_displacement.bp`` and ``<stem>_cells.bp``
+    (the stress components and von Mises)."""
 
     def __init__(self, solid, path):
         self.solid = solid
@@ -64,8 +85,8 @@ class SolidOutput:
                 from dolfinx.io import VTXWriter
 
                 p = Path(path)
-                for func in (f.u1, f.sigma, f.vm):
-                    self.vtx.append(VTXWriter(solid.comm, str(p.with_name(f"{p.stem}_{func.name}.bp")), [func]))
+                for name, funcs in (("displacement", [f.u1]), ("cells", f.cell_fields)):
+                    self.vtx.append(VTXWriter(solid.comm, str(p.with_name(f"{p.stem}_{name}.bp")), funcs))
         except Exception:
             self.close()  # no file left open half-written
             raise
@@ -73,7 +94,7 @@ class SolidOutput:
     def write(self, t):
         self.fields.update()
         f = self.fields
-        for func in (f.u1, f.sigma, f.vm):
+        for func in (f.u1, *f.cell_fields):
             self.file.write_function(func, float(t))
         for w in self.vtx:
             w.write(float(t))

@@ -58,9 +58,7 @@ def case_data(sol: Solution, quick: bool = False) -> dict:
         "solid": {"kind": "fe", "shape": "disk", "centre": [0.5, 0.5], "radius": 0.2,
                   "material": "neo-hookean", "E": _cgs(sol.modulus_mpa, MPA), "nu": 0.27, "initial": "seed",
                   "compression": 0.1, "spacing": 0.5, "interior_spacing": 0.0, "reuse_jacobian": True},
-        # The collocated scheme's grid-scale boundary noise stretches the marker spacing from
-        # h/2 to about h within 0.15 ms (n = 64, case V): the leak guard is set above that.
-        "ib": {"max_marker_gap": 2.0}, "time": {}, "output": {},
+        "ib": {}, "time": {}, "output": {},
     }
     for section, values in base.items():
         data[section].update(values)
