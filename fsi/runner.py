@@ -27,7 +27,7 @@ from fsi.errors import ConfigError, FsiError, InstabilityError, SolidSolveError
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import (PVDCollection, SeriesWriter, make_folder, oscillation_period, read_series, save_snapshot,
                     write_vti)
-from fsi.structures import FESolid, SpringMembrane, enclosed_area, initial_displacement
+from fsi.structures import FESolid, SpringMembrane, enclosed_area, enclosed_volume, initial_displacement
 
 log = logging.getLogger("fsi")
 
@@ -280,7 +280,9 @@ class Run:
                                   f"{case.solid.initial!r}, solid.compression = {case.solid.compression}) has no "
                                   f"equilibrium: {e}; try a smaller solid.compression or a finer mesh") from e
         self.E0 = self.structure.energy()
-        self.A0 = enclosed_area(X0, self.centre) if fl.dim == 2 else math.nan
+        # In 3D the enclosed volume, from the boundary's triangles (P1; none above: NaN).
+        self._triangles = (self.structure.solid.boundary_facets if fe and fl.dim == 3 else None)
+        self.A0 = self._enclosed(X0)
         if self.rank == 0 and case.output.fields:  # also on a resume ([output] may change)
             self.fields_dir.mkdir(exist_ok=True)
         if resume:
@@ -359,12 +361,12 @@ class Run:
         return np.concatenate(parts, axis=np.ndim(x) - self.grid.dim) if self.rank == 0 else None
 
     def _row(self, step, t, X, E, kin, dissipated, iters, p_s, p_f, speed):
-        E0, A0, dim = self.E0, self.A0, self.case.fluid.dim
-        area = enclosed_area(X, self.centre) if dim == 2 else math.nan
+        E0, A0 = self.E0, self.A0
+        area = self._enclosed(X)
         return {"step": step, "t": t, "strain_energy": E, "energy_ratio": E / E0 if E0 > 0 else math.nan,
                 "kinetic_energy": kin, "dissipated": dissipated,
                 "budget_error": (E + kin + dissipated - E0) / E0 if E0 > 0 else math.nan,
-                "area": area, "area_drift": (area - A0) / A0 if dim == 2 else math.nan, "max_speed": speed,
+                "area": area, "area_drift": (area - A0) / A0, "max_speed": speed,
                 "shape": shape_mode(X, self.centre), "marker_gap": float(np.max(self._gaps(X))) / self.grid.h,
                 "newton_iterations": iters, "power_structure": p_s,
                 "power_fluid": p_f}
@@ -436,6 +438,13 @@ class Run:
                            f"or twice the pair's initial gap): fluid leaks through the boundary; use a "
                            f"finer solid.spacing, or a smaller time.dt = {self._smaller_dt(2):.3e} "
                            f"if the boundary is being torn")
+
+    def _enclosed(self, X):
+        """The series' area: enclosed by the boundary in 2D, its volume in 3D (NaN without
+        triangles: a P2 solid's boundary)."""
+        if self.case.fluid.dim == 2:
+            return enclosed_area(X, self.centre)
+        return enclosed_volume(X, self._triangles, self.centre) if self._triangles is not None else math.nan
 
     def _gaps(self, X):
         return np.linalg.norm(X[self.pairs[:, 0]] - X[self.pairs[:, 1]], axis=1)

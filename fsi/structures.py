@@ -123,3 +123,13 @@ def enclosed_area(X: np.ndarray, centre) -> float:
     order = np.argsort(np.arctan2(d[:, 1], d[:, 0]))
     x, y = X[order, 0], X[order, 1]
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def enclosed_volume(X: np.ndarray, facets: np.ndarray, centre) -> float:
+    """Volume enclosed by the boundary triangles ``facets`` (F, 3) of points X (3D): the sum of
+    the tetrahedra they span with ``centre``. Each counts positively whatever the triangle's
+    orientation: valid while the boundary stays star-shaped about the centre, as for
+    enclosed_area. At the reference positions it is the P1 mesh's own volume, exactly."""
+    d = X - np.asarray(centre)
+    a, b, c = d[facets[:, 0]], d[facets[:, 1]], d[facets[:, 2]]
+    return float(np.sum(np.abs(np.einsum("ij,ij->i", a, np.cross(b, c))))) / 6.0

@@ -15,7 +15,7 @@ from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import oscillation_period, read_series
 from fsi.ib import Markers
 from fsi.runner import run_case, shape_mode, stable_dt
-from fsi.structures import SpringMembrane, initial_displacement
+from fsi.structures import SpringMembrane, enclosed_volume, initial_displacement
 from fsi.studies import collagen
 
 
@@ -236,3 +236,26 @@ def test_the_seed_pre_deformation_and_its_band_edge():
     assert np.array_equal(u[:, 1], np.where(squeezed, -k * (X[:, 1] - c[1]), 0.0))
     assert np.array_equal(initial_displacement(X, "ellipse", c, r, k)[:, 1], -k * (X[:, 1] - c[1]))
     assert np.array_equal(initial_displacement(X, "uniform", c, r, k), -k * (X - c))
+
+
+def test_the_enclosed_volume_of_a_ball_mesh_is_its_volume(tmp_path):
+    """3D's area column: the volume the boundary triangles enclose, at the reference positions
+    the P1 mesh's own volume (assembled) to round-off; a run's series starts there."""
+    from dolfinx import fem
+    from mpi4py import MPI
+    import ufl
+
+    from fsi.solid import NeoHookean, QuasiStaticSolid, ball_mesh
+
+    mesh = ball_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, spacing=0.05)
+    solid = QuasiStaticSolid(mesh, NeoHookean(E=1.0, nu=0.3))
+    volume = MPI.COMM_WORLD.allreduce(fem.assemble_scalar(fem.form(1.0 * ufl.dx(domain=mesh.mesh))))
+    got = enclosed_volume(solid.boundary_points, solid.boundary_facets, (0.5, 0.5, 0.5))
+    assert got == pytest.approx(volume, rel=1e-13) and volume == pytest.approx(4 / 3 * math.pi * 0.2**3, rel=0.05)
+    case = cfg.case_from_dict({
+        "fluid": {"n": 16, "dim": 3, "density": 1.0, "viscosity": 0.01},
+        "solid": {"shape": "ball", "centre": [0.5, 0.5, 0.5], "initial": "ellipse", "spacing": 0.7},
+        "time": {"t_end": 0.01e-3}, "output": {"fields": False, "snapshot_times": []}})
+    summary = run_case(case, tmp_path)
+    s = read_series(tmp_path / "series.csv")
+    assert np.all(np.isfinite(s["area"])) and s["area_drift"][0] == 0 and math.isfinite(summary["area_drift_end"])

@@ -58,10 +58,8 @@ def test_two_ranks_equal_serial(name, tmp_path):
     serial, parallel = _run(f, tmp_path / "serial", 1), _run(f, tmp_path / "mpi", 2)
     assert len(serial["t"]) == len(parallel["t"]) > 3
     for key in ("strain_energy", "kinetic_energy", "area", "max_speed"):
-        a, b = serial[key], parallel[key]
-        if np.all(np.isnan(a)):  # the enclosed area is 2D only
-            assert np.all(np.isnan(b))
-            continue
+        a, b = serial[key], parallel[key]  # area: the enclosed volume in 3D
+        assert np.all(np.isfinite(a)), key
         assert np.max(np.abs(a - b)) <= 1e-10 * np.max(np.abs(a)), key
 
 
