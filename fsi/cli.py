@@ -47,10 +47,25 @@ def cmd_run(args):
     return 0
 
 
+def _one_process(command):
+    """fsi study and fsi plot run as one process: under mpirun each rank would run the whole
+    study into the same folder (its cases' own processes then fail to start MPI, and the ranks
+    hung at the end)."""
+    try:
+        from mpi4py import MPI
+    except ImportError:  # pragma: no cover - mpi4py is a dependency
+        return
+    if MPI.COMM_WORLD.size > 1:
+        raise FsiError(f"fsi {command} runs as one process, not under mpirun ({MPI.COMM_WORLD.size} ranks): it "
+                       f"starts its cases itself (-j JOBS at once); to run one case in parallel use "
+                       f"mpirun -n P fsi run CASE.toml")
+
+
 def cmd_study(args):
     from fsi import plotting
     from fsi.studies import batch, collagen
 
+    _one_process("study")
     if args.compare_schemes:
         return _compare_schemes(args)
     cases = collagen.cases(quick=args.quick, overrides=args.set)  # validated before any run
@@ -95,6 +110,7 @@ def cmd_plot(args):
     from fsi import plotting
     from fsi.studies.collagen import SCHEMES
 
+    _one_process("plot")
     d = Path(args.directory)
     if not d.is_dir():
         raise FsiError(f"fsi plot {d}: no such folder (give the -o folder of an fsi study)")
@@ -119,7 +135,8 @@ def cmd_case(args):
         if args.name not in rows:
             raise FsiError(f"case {args.name!r}: 'default' or one of the collagen cases {list(rows)}")
         case = cfg.case_from_dict(cfg.apply_overrides(collagen.case_data(rows[args.name]), args.set))
-    sys.stdout.write(cfg.dumps(case))
+    if _rank() == 0:  # once, also under mpirun
+        sys.stdout.write(cfg.dumps(case))
     return 0
 
 

@@ -91,3 +91,15 @@ def test_two_ranks_snapshots_and_fields_equal_serial(tmp_path):
                 assert a[key].shape == b[key].shape, key
                 assert np.max(np.abs(a[key] - b[key])) <= 1e-10 * max(np.max(np.abs(a[key])), 1e-300), key
         assert (tmp_path / "mpi" / "fields" / f"fluid_{k:03d}.vti").exists()
+
+
+def test_study_and_plot_refuse_mpirun_and_case_prints_once(tmp_path):
+    """fsi study under mpirun ran the whole study on each rank into one folder, its cases failed
+    to start MPI and the ranks hung; now refused at once. fsi case prints its case once."""
+    base = ["mpirun", "-n", "2", sys.executable, "-m", "fsi"]
+    for words in (["study", "collagen", "--quick", "-o", str(tmp_path / "st")], ["plot", str(tmp_path)]):
+        p = subprocess.run(base + words, env=MPI_ENV, capture_output=True, text=True, timeout=120)
+        assert p.returncode != 0 and f"fsi {words[0]} runs as one process, not under mpirun (2 ranks)" in p.stderr
+    assert not (tmp_path / "st").exists()
+    p = subprocess.run(base + ["case", "I"], env=MPI_ENV, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and p.stdout.count("[fluid]") == 1
