@@ -42,6 +42,10 @@ def write(directory, comm, structure_state: np.ndarray, **state):
         os.close(fd)
 
 
+# What every checkpoint holds (write's keywords and ranks), checked before a resume uses any.
+_KEYS = ("ranks", "v", "X", "t", "step", "dissipated", "rows", "snapshots", "E0", "A0", "snapshot_times")
+
+
 def read(directory, comm) -> tuple[np.ndarray, dict]:
     """(this rank's structure state, the rest) from ``directory``'s checkpoint."""
     path = Path(directory) / NAME
@@ -52,6 +56,10 @@ def read(directory, comm) -> tuple[np.ndarray, dict]:
             data = {k: z[k] for k in z.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise FsiError(f"the checkpoint {path} cannot be read ({e})") from None
+    missing = [k for k in _KEYS + (f"structure_{comm.rank}",) if k not in data]
+    if missing:
+        raise FsiError(f"the checkpoint {path} is not an fsi checkpoint (it has no {', '.join(missing)}); "
+                       f"start the case afresh (fsi run -o)")
     if int(data["ranks"]) != comm.size:
         raise FsiError(f"the checkpoint {path} was written by {int(data['ranks'])} MPI ranks; "
                        f"resume it with as many (this run has {comm.size})")
@@ -59,17 +67,32 @@ def read(directory, comm) -> tuple[np.ndarray, dict]:
     return mine, {k: v for k, v in data.items() if not k.startswith("structure_")}
 
 
-def truncate_series(path, rows: int):
+def truncate_series(path, rows: int, columns=None):
     """Keep the header and the first ``rows`` data lines; drop any torn last line and any row
-    written after the checkpoint (they are computed again)."""
+    written after the checkpoint (they are computed again). With ``columns``, the header must
+    name them and each kept row hold as many numbers: a resume appends to them."""
     path = Path(path)
-    with open(path, "rb") as fh:
-        lines = fh.read().split(b"\n")
+    afresh = "they are not of one run; start the case afresh (fsi run -o)"
+    try:
+        with open(path, "rb") as fh:
+            lines = fh.read().split(b"\n")
+    except OSError as e:
+        raise FsiError(f"{path} cannot be read ({e.strerror}): the checkpoint's series is gone; {afresh}") from None
     whole = lines[:-1]  # the text after the last newline is a torn line (or empty)
     if len(whole) < rows + 1:  # a header and the rows the checkpoint counts
         raise FsiError(f"{path} has {max(len(whole) - 1, 0)} whole data rows, fewer than the {rows} its "
-                       f"checkpoint counts: they are not of one run; start the case afresh (fsi run -o)")
+                       f"checkpoint counts: {afresh}")
     keep = whole[: rows + 1]
+    if columns is not None:
+        if keep[0].decode(errors="replace") != ",".join(columns):
+            raise FsiError(f"{path}: its header is not a series' ({', '.join(columns)}): {afresh}")
+        for i, line in enumerate(keep[1:], start=2):
+            try:
+                ok = len([float(x) for x in line.split(b",")]) == len(columns)
+            except ValueError:
+                ok = False
+            if not ok:
+                raise FsiError(f"{path}, line {i}: not {len(columns)} numbers: {afresh}")
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_bytes(b"\n".join(keep) + b"\n")
     os.replace(tmp, path)

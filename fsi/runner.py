@@ -320,6 +320,7 @@ class Run:
 
     def _resume(self, mine, st):
         s = self.solver
+        self._check_checkpoint(st)
         s.v[...] = self.ns.local_part(st["v"]) if self.distributed else st["v"]  # the checkpoint's v is global
         s.X = st["X"].copy()
         s.t, s.step_index = float(st["t"]), int(st["step"])
@@ -328,7 +329,7 @@ class Run:
         self.E0, self.A0 = float(st["E0"]), float(st["A0"])
         self.checkpointed = s.step_index
         if self.rank == 0:
-            checkpoint.truncate_series(self.out / "series.csv", self.rows)
+            checkpoint.truncate_series(self.out / "series.csv", self.rows, COLUMNS)
             self.series = SeriesWriter(self.out / "series.csv", COLUMNS, append=True)
             if self.pvd.path.exists():
                 self.pvd.entries = [(float(t), f"fields/fluid_{k:03d}.vti")
@@ -338,6 +339,20 @@ class Run:
         self.snapped_until = float(st.get("snapped_until", s.t - 0.5 * self.dt))
         self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > self.snapped_until)
         log.info("%s: resumed at step %d, t = %.6e s", self.case.name, s.step_index, s.t)
+
+    def _check_checkpoint(self, st):
+        """The checkpoint's arrays fit this run and are finite, before any is used."""
+        shapes = {"v": self.grid.vector_shape, "X": self.solver.X.shape}
+        bad = [f"{k} has shape {np.shape(st[k])}, this run {shape}" for k, shape in shapes.items()
+               if np.shape(st[k]) != shape]
+        bad += [f"{k} is not finite" for k in ("v", "X", "t", "dissipated", "E0")
+                if not np.all(np.isfinite(np.asarray(st[k], dtype=float)))]
+        if not bad:
+            bad += [f"{k} = {st[k]} is not a count" for k in ("step", "rows", "snapshots")
+                    if not (np.ndim(st[k]) == 0 and float(st[k]).is_integer() and st[k] >= 0)]
+        if bad:
+            raise FsiError(f"--resume {self.out}: the checkpoint does not fit this run ({'; '.join(bad)}); "
+                           f"start the case afresh (fsi run -o)")
 
     def write_checkpoint(self, structure_state=None):
         """The state after the last committed step; ``structure_state`` if the structure itself has

@@ -321,7 +321,7 @@ def test_guard_markers_drift_apart(tmp_path):
     a fixed step is too sensitive to the platform's mesh to pin down.)"""
     from fsi.runner import Run
 
-    run = Run(membrane_case("ib.max_marker_gap=1.0"), tmp_path / "out")
+    run = Run(membrane_case("ib.max_marker_gap=1.0", "time.t_end=0.05"), tmp_path / "out")
     rep = run.solver.step(run.dt)
     good = run.solver.X_half.copy()
     X = good.copy()
@@ -599,7 +599,7 @@ def test_geo_mesh_is_scaled_and_a_coarse_one_refused_without_sampling(tmp_path):
                         + "".join(f"Line({i + 1}) = {{{i + 1}, {(i + 1) % 4 + 1}}};\n" for i in range(4))
                         + "Curve Loop(1) = {1, 2, 3, 4};\nPlane Surface(1) = {1};\n"
                           "Physical Curve(1) = {1, 2, 3, 4};\nPhysical Surface(1) = {1};\n")
-        return ['solid.shape="mesh"', f'solid.mesh_file="{path}"', 'solid.initial="uniform"', "time.t_end=1e-6"]
+        return ['solid.shape="mesh"', f'solid.mesh_file="{path}"', 'solid.initial="uniform"', "time.t_end=1e-5"]
 
     widest = []
     for spacing in (0.5, 1.0):
@@ -619,7 +619,7 @@ def test_geo_mesh_is_scaled_and_a_coarse_one_refused_without_sampling(tmp_path):
     finally:
         gmsh.finalize()
     coarse = ['solid.shape="mesh"', f'solid.mesh_file="{tmp_path / "coarse.msh"}"', 'solid.initial="uniform"',
-              "time.t_end=1e-6"]
+              "time.t_end=1e-5"]
     Run(collagen_case(*coarse), tmp_path / "sampled").series.close()  # coarse, but sampled: it runs
     with pytest.raises(ConfigError, match=r"solid\.mesh_file = .*3\.2 h apart.*ib\.sample_spacing = 0"):
         Run(collagen_case(*coarse, "ib.sample_spacing=0"), tmp_path / "b")
@@ -714,3 +714,38 @@ def test_the_default_case_runs_to_its_end(tmp_path):
     summary = run_case(cfg.Case(), tmp_path)
     assert summary["steps"] == 987 and summary["ratio_end"] > 0
     assert data_rows(tmp_path / "series.csv") == 988
+
+
+def _damage_checkpoint(out, **changes):
+    path = out / checkpoint.NAME
+    with np.load(path) as z:
+        data = {k: z[k] for k in z.files}
+    for k, v in changes.items():
+        if v is None:
+            del data[k]
+        else:
+            data[k] = v(data[k]) if callable(v) else v
+    np.savez(path, **data)
+
+
+@pytest.mark.parametrize("damage, match", [
+    (lambda out: _damage_checkpoint(out, v=None), r"is not an fsi checkpoint \(it has no v\)"),
+    (lambda out: _damage_checkpoint(out, v=lambda v: v[:, :16, :16]), r"v has shape \(2, 16, 16\), this run \(2, 32, 32\)"),
+    (lambda out: _damage_checkpoint(out, X=lambda X: X[:10]), r"X has shape \(10, 2\), this run \(\d+, 2\)"),
+    (lambda out: _damage_checkpoint(out, t=np.nan), "t is not finite"),
+    (lambda out: _damage_checkpoint(out, step=-5), "step = -5 is not a count"),
+    (lambda out: (out / "series.csv").unlink(), r"series.csv cannot be read \(No such file or directory\)"),
+    (lambda out: (out / "series.csv").write_text((out / "series.csv").read_text().replace("energy_ratio", "ratio")),
+     "its header is not a series'"),
+    (lambda out: (out / "series.csv").write_text((out / "series.csv").read_text().replace("\n1,", "\n1x,", 1)),
+     f"series.csv, line 3: not {len(COLUMNS)} numbers")])
+def test_a_damaged_checkpoint_or_series_is_refused_before_any_step(tmp_path, damage, match):
+    """Foreign or damaged resume data: one error naming what does not fit, before anything is
+    run or written (they were KeyErrors, broadcasting errors, or crashes after the whole run)."""
+    out = tmp_path / "out"
+    run_case(membrane_case("time.t_end=0.05", "output.checkpoint_every=2"), out)
+    damage(out)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    with pytest.raises(FsiError, match=match):
+        run_case(membrane_case("time.t_end=0.1", "output.checkpoint_every=2"), out, resume=True)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
