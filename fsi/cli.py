@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import tomllib
+import zipfile
 from pathlib import Path
 
 import fsi
@@ -113,14 +115,22 @@ def cmd_plot(args):
     _one_process("plot")
     d = Path(args.directory)
     if not d.is_dir():
-        raise FsiError(f"fsi plot {d}: no such folder (give the -o folder of an fsi study)")
-    if any((d / scheme).is_dir() for scheme in SCHEMES):  # a --compare-schemes study
-        for scheme in SCHEMES:
-            if (d / scheme).is_dir():
-                plotting.draw_collagen_study(d / scheme)
-        plotting.draw_compare_schemes(d)
-        return 0
-    plotting.draw_collagen_study(d)
+        what = "not a folder" if d.exists() else "no such folder"
+        raise FsiError(f"fsi plot {d}: {what} (give the -o folder of an fsi study)")
+    if (d / "series.csv").exists():
+        raise FsiError(f"fsi plot {d}: one run's folder; fsi plot draws a study's (the -o of fsi study, with "
+                       f"its case folders I..V)")
+    try:
+        if any((d / scheme).is_dir() for scheme in SCHEMES):  # a --compare-schemes study
+            for scheme in SCHEMES:
+                if (d / scheme).is_dir():
+                    plotting.draw_collagen_study(d / scheme)
+            plotting.draw_compare_schemes(d)
+        else:
+            plotting.draw_collagen_study(d)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, tomllib.TOMLDecodeError) as e:
+        # A damaged or foreign file among the study's: say which, not a traceback.
+        raise FsiError(f"fsi plot {d}: cannot read the study's output ({type(e).__name__}: {e})") from None
     return 0
 
 

@@ -62,9 +62,12 @@ def _fmt(x):
 
 
 def read_series(path) -> dict[str, np.ndarray]:
-    """The series as columns of floats."""
+    """The series as columns of floats; a torn last line (a run still writing it) is left out."""
     with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
+        text = fh.read()
+    rows = list(csv.reader(text[: text.rfind("\n") + 1].splitlines()))
+    if not rows:
+        raise FsiError(f"{path}: no header line (an empty series)")
     header, body = rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]
     data = np.array(body, dtype=float).reshape(-1, len(header))
     return {name: data[:, i] for i, name in enumerate(header)}

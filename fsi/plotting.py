@@ -5,7 +5,9 @@ Matplotlib with the Agg backend; nothing here imports a solver.
 
 from __future__ import annotations
 
+import re
 import tomllib
+import zipfile
 from pathlib import Path
 
 import matplotlib
@@ -22,10 +24,16 @@ DYN_PER_MPA = 1e7
 
 
 def load_snapshots(case_dir) -> list[dict]:
+    """A case's snapshots (snapshot_NNN.npz: not a user's own, nor one still being written)."""
     snaps = []
     for f in sorted(Path(case_dir).glob("snapshot_*.npz")):
-        with np.load(f) as z:
-            snaps.append({k: z[k] for k in z.files})
+        if not re.fullmatch(r"snapshot_\d{3,}\.npz", f.name):
+            continue
+        try:
+            with np.load(f) as z:
+                snaps.append({k: z[k] for k in z.files})
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+            raise FsiError(f"{f} cannot be read ({e})") from None
     return snaps
 
 

@@ -154,3 +154,27 @@ def test_petsc_option_words_split_by_one_rule(tmp_path):
     assert pairs == [("solid_pc_type", "lu"), ("solid_snes_monitor", None), ("solid_damping", "-0.5"),
                      ("solid_flag", None), ("solid_view", "ascii:v.toml"), ("solid_last", None)]
     assert rest == ["case.toml", "--bogus", "-solid_x=1", "-other_y", "2", str(case)]
+
+
+def test_plot_reads_a_study_still_writing_and_names_damage(tmp_path):
+    """fsi plot on a study whose series ends in a torn line (a case still writing it) and a
+    snapshot file half-written beside the others draws from what is whole; a damaged snapshot,
+    a run's folder, a file: one line each."""
+    import shutil
+
+    study = tmp_path / "st"
+    out = fsi_cli("study", "collagen", "--quick", "-o", str(study), "--set", "fluid.n=32",
+                  "--set", "time.t_end=4e-5", "--set", "output.snapshot_times=[0.0, 2e-5]", "--set", "output.fields=false")
+    assert out.returncode == 0, out.stderr
+    series = study / "III" / "series.csv"
+    last = series.read_text().splitlines()[-1].split(",")
+    series.write_text(series.read_text() + ",".join(last[:-1] + ["1.4e"]))  # all fields, the last torn
+    (study / "III" / "snapshot_002.npz.tmp.npz").write_bytes(b"PK\x03")  # being written
+    again = fsi_cli("plot", str(study))
+    assert again.returncode == 0, again.stderr
+    (study / "III" / "snapshot_001.npz").write_bytes(b"PK\x03\x04 torn")
+    for target, message in ((study, f"{study / 'III' / 'snapshot_001.npz'} cannot be read"),
+                            (study / "I", "one run's folder; fsi plot draws a study's"),
+                            (series, "not a folder")):
+        bad = fsi_cli("plot", str(target))
+        assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
