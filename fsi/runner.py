@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import re
 import shutil
 import signal
@@ -105,6 +106,40 @@ def stable_dt(case: cfg.Case) -> float:
         ell = 0.5 * sum(so.semi_axes)
         return k * math.sqrt(fl.density * fl.h**3 / (so.stiffness * ell))
     return k * fl.h * math.sqrt(fl.density / so.E)
+
+
+def memory_estimate(case: cfg.Case) -> tuple[float, float, float]:
+    """(bytes in all, the fluid grid's, the FE solid's) a run of ``case`` needs, roughly: from peak
+    resident sizes measured here (a process ~0.2 GB; the grid ~90 B a point and component, 2D
+    n = 512 / 1024; a P1 mesh node 5.5 kB in 2D, 21 kB in 3D at 9 300 nodes, growing as the
+    fill of its factorisation, N^(1/3) more a node). A mesh file's size is not known before
+    meshing: not counted."""
+    fl, so = case.fluid, case.solid
+    grid = 90.0 * fl.dim * float(fl.n) ** fl.dim
+    solid, ell = 0.0, so.spacing * fl.h
+    if so.kind == "fe" and so.shape != "mesh":
+        if fl.dim == 2:
+            nodes = 1.15 * math.pi * so.radius**2 / ell**2
+            solid = 5.5e3 * nodes
+        else:
+            volume = 4 / 3 * math.pi * so.radius**3 if so.shape == "ball" else math.pi * so.radius**2 * fl.length
+            nodes = 1.06 * volume / ell**3
+            solid = 21e3 * nodes * (nodes / 9300) ** (1 / 3)
+    return 0.2e9 + grid + solid, grid, solid
+
+
+def _check_memory(case: cfg.Case) -> None:
+    """A ConfigError before any set-up when the case would not fit in this machine's memory."""
+    need, grid, solid = memory_estimate(case)
+    try:
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not Linux: no check
+        return
+    if need > 0.9 * have:
+        raise ConfigError(f"this case needs about {need / 1e9:.3g} GB, more than this machine's {have / 1e9:.3g} GB: "
+                          f"the fluid grid (fluid.n = {case.fluid.n}, fluid.dim = {case.fluid.dim}) "
+                          f"{grid / 1e9:.3g} GB, the solid's mesh (solid.spacing = {case.solid.spacing} h) "
+                          f"{solid / 1e9:.3g} GB; give a smaller fluid.n or a larger solid.spacing")
 
 
 def time_step(case: cfg.Case) -> float:
@@ -225,6 +260,7 @@ class Run:
         self.rank = self.comm.rank
         fl = case.fluid
         self.dt = time_step(case)
+        _check_memory(case)
         self.n_steps = self.steps_to_end = int(math.ceil(case.time.t_end / self.dt - 1e-9))
         if case.time.max_steps:
             self.n_steps = min(self.n_steps, case.time.max_steps)

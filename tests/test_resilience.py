@@ -749,3 +749,22 @@ def test_a_damaged_checkpoint_or_series_is_refused_before_any_step(tmp_path, dam
     with pytest.raises(FsiError, match=match):
         run_case(membrane_case("time.t_end=0.1", "output.checkpoint_every=2"), out, resume=True)
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+
+
+@pytest.mark.parametrize("sets, match", [
+    (["solid.spacing=0.001"], r"solid's mesh \(solid\.spacing = 0\.001 h\) [0-9.]+ GB"),
+    (["fluid.n=65536"], r"the fluid grid \(fluid\.n = 65536, fluid\.dim = 2\) 773 GB")])
+def test_a_case_too_big_for_the_machine_is_refused_before_any_set_up(tmp_path, sets, match):
+    """A typo'd spacing (0.001 for 0.5: 2.4e8 mesh nodes) or a huge grid: refused at once, with
+    the estimate and its parts (gmsh tried to mesh it and took the machine's memory; numpy's
+    allocation failed with a traceback)."""
+    from fsi.runner import memory_estimate
+
+    case = collagen_case(*sets)
+    need, grid, solid = memory_estimate(case)
+    assert need == pytest.approx(0.2e9 + grid + solid) and need > 24e9
+    with pytest.raises(ConfigError, match=r"^this case needs about [0-9.e+]+ GB, more than this machine's .*" + match):
+        Run(case, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+    default = memory_estimate(collagen_case("fluid.n=128"))  # the study's: 0.2 GB a process, measured
+    assert 0.2e9 < default[0] < 0.3e9
