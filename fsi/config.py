@@ -325,11 +325,14 @@ def parse_override(text: str) -> tuple[list[str], object]:
     if "=" not in text:
         raise ConfigError(f"--set {text!r}: expected section.key=value")
     path, raw = text.split("=", 1)
-    keys = path.strip().split(".")
+    keys = [k.strip() for k in path.split(".")]
+    raw = raw.strip()
     try:
-        value = tomllib.loads(f"v = {raw.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw.strip()
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError as e:
+        if raw[:1] in '[{"\'':  # meant as an array, a table or a quoted string: say why not
+            raise ConfigError(f"--set {text!r}: {raw!r} is not a TOML value ({e})") from None
+        value = raw  # a bare word: the string (--set solid.material=neo-hookean)
     return keys, value
 
 
@@ -344,7 +347,8 @@ def apply_overrides(data: dict, overrides) -> dict:
             raise ConfigError(f"--set {text!r}: expected section.key=value")
         data.setdefault(keys[0], {})
         if not isinstance(data[keys[0]], dict):
-            raise ConfigError(f"--set {text!r}: {keys[0]!r} is not a section")
+            raise ConfigError(f"--set {text!r}: the case's {keys[0]!r} is not a table of keys, got "
+                              f"{data[keys[0]]!r} (a case file's [{keys[0]}] section)")
         data[keys[0]][keys[1]] = value
     return data
 

@@ -1,6 +1,7 @@
 """Case files: defaults valid, round trip, unknown keys and bad values refused by name."""
 
 import math
+import re
 
 import pytest
 from hypothesis import given, settings
@@ -67,6 +68,16 @@ def test_overrides_are_toml_values(tmp_path):
     assert (case.fluid.n, case.time.dt, case.ib.kernel, case.solid.centre) == (64, 2e-6, "bao6", (0.4, 0.6))
     with pytest.raises(ConfigError, match="fluid.n"):
         cfg.load_case(p, ["fluid.n=65"])
+    # Spaces around the parts; a bare word is a string; a broken array, table or string says so.
+    case = cfg.load_case(p, [" fluid . n = 32 ", "solid.material=mooney-rivlin"])
+    assert (case.fluid.n, case.solid.material) == (32, "mooney-rivlin")
+    for text in ("solid.centre=[0.5, 0.5", 'name="open', "solid.centre={x = 1"):
+        with pytest.raises(ConfigError, match=rf"^--set {re.escape(repr(text))}: .* is not a TOML value \("):
+            cfg.load_case(p, [text])
+    # A case file whose section is not a table: said as the case's, not --set's.
+    p.write_text("fluid = 3\n")
+    with pytest.raises(ConfigError, match=r"the case's 'fluid' is not a table of keys, got 3"):
+        cfg.load_case(p, ["fluid.n=32"])
 
 
 # Property-based: random sections with random (mostly valid) values either load or name a key.
