@@ -73,11 +73,21 @@ class CoupledSolver:
         self.v = np.zeros(shape) if v0 is None else np.array(v0, dtype=float)
         if self.v.shape != shape:
             raise ValueError(f"v0 has shape {self.v.shape}, expected {shape}")
-        self.X = np.array(structure.reference_positions if X0 is None else X0, dtype=float)
+        reference = np.asarray(structure.reference_positions)
+        self.X = np.array(reference if X0 is None else X0, dtype=float)
+        if self.X.shape != reference.shape or not np.all(np.isfinite(self.X)):
+            raise ValueError(f"X0 must be finite marker positions shaped as the structure's reference_positions "
+                             f"{reference.shape}, got shape {self.X.shape}"
+                             + ("" if self.X.shape != reference.shape else " with non-finite entries"))
+        if not np.all(np.isfinite(self.v)):
+            raise ValueError("v0 has non-finite entries")
+        make(self.X)  # the kernel and the layout checked now, not at the first step
         self.X_half = self.X
         self._f, = empty_block([shape])  # the force density, reused every step (huge pages:
         self._f[...] = 0.0                # the fluid's stencil passes read it twice a step)
         self.t = float(t0)
+        if not np.isfinite(self.t) or isinstance(step0, bool) or not isinstance(step0, (int, np.integer)) or step0 < 0:
+            raise ValueError(f"t0 must be finite and step0 a count, got t0 = {t0!r}, step0 = {step0!r}")
         self.step_index = int(step0)
 
     def step(self, dt: float, check=None) -> StepReport:

@@ -259,3 +259,24 @@ def test_the_enclosed_volume_of_a_ball_mesh_is_its_volume(tmp_path):
     summary = run_case(case, tmp_path)
     s = read_series(tmp_path / "series.csv")
     assert np.all(np.isfinite(s["area"])) and s["area_drift"][0] == 0 and math.isfinite(summary["area_drift_end"])
+
+
+def test_the_coupled_solver_checks_its_arguments_at_construction():
+    """Marker positions that do not fit the structure (10 of a 50-marker membrane stepped
+    quietly), non-finite starts, an unknown kernel (said only at the first step): ValueErrors
+    naming them, before any step."""
+    grid = PeriodicGrid(32, 1.0, 2)
+    ns = NavierStokes(grid, 1.0, 0.01)
+    membrane = SpringMembrane.ellipse((0.5, 0.5), (0.3, 0.2), 50, 1.0)
+    X = membrane.reference_positions
+    nan_v = np.zeros(grid.vector_shape)
+    nan_v[0, 3, 4] = np.nan
+    for kwargs, match in (({"X0": X[:10]}, r"X0 must be .* reference_positions \(50, 2\), got shape \(10, 2\)"),
+                          ({"X0": np.where(X > 0.7, np.nan, X)}, "with non-finite entries"),
+                          ({"v0": nan_v}, "v0 has non-finite entries"),
+                          ({"t0": np.nan}, "t0 must be finite"), ({"step0": 1.7}, "step0 a count"),
+                          ({"step0": -5}, "step0 a count")):
+        with pytest.raises(ValueError, match=match):
+            CoupledSolver(ns, membrane, "peskin4", **kwargs)
+    with pytest.raises(ValueError, match="bogus"):
+        CoupledSolver(ns, membrane, "bogus")
