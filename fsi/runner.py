@@ -375,6 +375,10 @@ class Run:
         self.snapped_until = float(st.get("snapped_until", s.t - 0.5 * self.dt))
         self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > self.snapped_until)
         log.info("%s: resumed at step %d, t = %.6e s", self.case.name, s.step_index, s.t)
+        if s.step_index >= self.n_steps:
+            log.info("%s: nothing to run: the checkpoint is at or past the end asked for (time.t_end = %.6e s, "
+                     "time.max_steps = %d: step %d)", self.case.name, self.case.time.t_end,
+                     self.case.time.max_steps, self.n_steps)
 
     def _check_checkpoint(self, st):
         """The checkpoint's arrays fit this run and are finite, before any is used."""
@@ -590,7 +594,7 @@ class Run:
             d = read_series(self.out / "series.csv")
             t, r = d["t"], d["energy_ratio"]
             summary = {
-                "name": self.case.name, "n": fl.n, "dt": self.dt, "steps": self.n_steps, "markers": len(s.X),
+                "name": self.case.name, "n": fl.n, "dt": self.dt, "steps": s.step_index, "markers": len(s.X),
                 "E0": self.E0, "period": oscillation_period(t, d["shape"]),
                 "ratio_028ms": float(np.interp(0.28e-3, t, r)) if t[-1] >= 0.28e-3 else math.nan,
                 "ratio_end": float(r[-1]),

@@ -768,3 +768,19 @@ def test_a_case_too_big_for_the_machine_is_refused_before_any_set_up(tmp_path, s
     assert not (tmp_path / "out").exists()
     default = memory_estimate(collagen_case("fluid.n=128"))  # the study's: 0.2 GB a process, measured
     assert 0.2e9 < default[0] < 0.3e9
+
+
+def test_a_resume_at_or_past_its_end_runs_nothing_and_says_so(tmp_path, caplog):
+    """A finished run resumed (make demo twice), or resumed to an earlier t_end: no step, the
+    series as it was, a line saying why, and the summary counts the steps the series holds."""
+    import logging
+
+    out = tmp_path / "out"
+    first = run_case(membrane_case("time.t_end=0.05"), out)
+    series = (out / "series.csv").read_bytes()
+    for t_end in ("0.05", "0.02"):
+        with caplog.at_level(logging.INFO, logger="fsi"):
+            again = run_case(membrane_case(f"time.t_end={t_end}"), out, resume=True)
+        assert "nothing to run: the checkpoint is at or past the end asked for" in caplog.text
+        assert (out / "series.csv").read_bytes() == series and again["steps"] == first["steps"]
+        caplog.clear()
