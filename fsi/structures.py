@@ -25,11 +25,13 @@ class SpringMembrane:
     newton_iterations = 0
 
     def __init__(self, X0: np.ndarray, stiffness: float):
-        X0 = np.asarray(X0, dtype=float)
-        if X0.ndim != 2 or X0.shape[0] < 3:
-            raise ValueError(f"X0 must be an (M >= 3, dim) array, got shape {X0.shape}")
-        if not stiffness > 0:
-            raise ValueError(f"stiffness must be positive, got {stiffness!r}")
+        X0 = np.array(X0, dtype=float)  # a copy: the reference stays as given
+        if X0.ndim != 2 or X0.shape[0] < 3 or not np.all(np.isfinite(X0)):
+            raise ValueError(f"X0 must be an (M >= 3, dim) array of finite positions, got shape {X0.shape}"
+                             + ("" if X0.ndim != 2 or X0.shape[0] < 3 else " with non-finite entries"))
+        if isinstance(stiffness, bool) or not isinstance(stiffness, (int, float, np.integer, np.floating)) or not (
+                0 < stiffness < math.inf):
+            raise ValueError(f"stiffness must be a positive finite number, got {stiffness!r}")
         self.reference_positions = X0
         self.stiffness = float(stiffness)
         self.ds = 2 * math.pi / len(X0)
@@ -37,6 +39,13 @@ class SpringMembrane:
 
     @classmethod
     def ellipse(cls, centre, semi_axes, markers, stiffness):
+        """M = ``markers`` points evenly spaced in the parameter of the ellipse x = c + (a cos s, b sin s)."""
+        if isinstance(markers, bool) or not isinstance(markers, (int, np.integer)) or markers < 3:
+            raise ValueError(f"markers must be an integer >= 3, got {markers!r}")
+        a = np.asarray(semi_axes, dtype=float) if np.ndim(semi_axes) == 1 else None
+        if a is None or a.shape != (2,) or not np.all(a > 0) or np.ndim(centre) != 1 or len(centre) != 2:
+            raise ValueError(f"an ellipse needs a centre (x, y) and two positive semi_axes, got centre {centre!r}, "
+                             f"semi_axes {semi_axes!r}")
         s = np.arange(markers) * 2 * math.pi / markers
         X = np.column_stack([centre[0] + semi_axes[0] * np.cos(s), centre[1] + semi_axes[1] * np.sin(s)])
         return cls(X, stiffness)
@@ -46,6 +55,9 @@ class SpringMembrane:
         return 0.5 * self.stiffness * float(np.sum(d * d)) / self.ds
 
     def forces(self, X: np.ndarray) -> np.ndarray:
+        X = np.asarray(X, dtype=float)
+        if X.shape != self.reference_positions.shape:
+            raise ValueError(f"X must have the markers' shape {self.reference_positions.shape}, got {X.shape}")
         self._energy = self._compute_energy(X)
         # dE/dX_a = K (2 X_a - X_{a+1} - X_{a-1}) / ds
         return self.stiffness * (2 * X - np.roll(X, -1, axis=0) - np.roll(X, 1, axis=0)) / self.ds

@@ -280,3 +280,22 @@ def test_the_coupled_solver_checks_its_arguments_at_construction():
             CoupledSolver(ns, membrane, "peskin4", **kwargs)
     with pytest.raises(ValueError, match="bogus"):
         CoupledSolver(ns, membrane, "bogus")
+
+
+def test_the_spring_membrane_checks_its_arguments():
+    X = SpringMembrane.ellipse((0.5, 0.5), (0.3, 0.2), 20, 1.0).reference_positions
+    for args, match in (((X, "1"), "stiffness must be a positive finite number, got '1'"),
+                        ((X, np.ones(3)), "stiffness must be"), ((X, np.inf), "stiffness must be"),
+                        ((X, True), "stiffness must be"), ((np.where(X > 0.7, np.nan, X), 1.0), "non-finite")):
+        with pytest.raises(ValueError, match=match):
+            SpringMembrane(*args)
+    for args, match in ((((0.5, 0.5), (0.3, 0.2), 10.5, 1.0), "markers must be an integer >= 3, got 10.5"),
+                        (((0.5, 0.5), (0.3, 0.2), "10", 1.0), "markers must be"),
+                        (((0.5, 0.5), (-0.3, 0.2), 10, 1.0), "two positive semi_axes"),
+                        (((0.5, 0.5), 0.3, 10, 1.0), "two positive semi_axes")):
+        with pytest.raises(ValueError, match=match):
+            SpringMembrane.ellipse(*args)
+    membrane = SpringMembrane(X, 1.0)
+    for bad in (X[:10], X.T):
+        with pytest.raises(ValueError, match=r"X must have the markers' shape \(20, 2\)"):
+            membrane.forces(bad)
