@@ -259,7 +259,7 @@ class Case:
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def __post_init__(self):
-        _check(isinstance(self.name, str) and self.name and self.name.isprintable() and "/" not in self.name
+        _check(isinstance(self.name, str) and self.name.strip() and self.name.isprintable() and "/" not in self.name
                and self.name not in (".", ".."), "", "name", self.name,
                "a non-empty printable string without '/' is required (it names the case's folder in a study)")
         self._check_geometry()

@@ -264,6 +264,10 @@ class Run:
         self.n_steps = self.steps_to_end = int(math.ceil(case.time.t_end / self.dt - 1e-9))
         if case.time.max_steps:
             self.n_steps = min(self.n_steps, case.time.max_steps)
+        late = [t for t in case.output.snapshot_times if t > case.time.t_end]
+        if late and self.rank == 0:  # kept for a resume to a later end, not taken by this run
+            log.warning("%s: output.snapshot_times %s are after time.t_end = %g s: not taken by this run",
+                        case.name, late, case.time.t_end)
         if resume and not (self.out / checkpoint.NAME).exists():
             raise FsiError(f"--resume {self.out}: no {checkpoint.NAME} there to resume from")
         # A resume is checked (ranks, case) before the set-up. Nothing in the folder changes

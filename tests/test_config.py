@@ -125,3 +125,8 @@ def test_names_and_mesh_files_are_checked_and_strings_round_trip(tmp_path):
     case = cfg.case_from_dict({"name": 'a "quoted" \\ name', "solid": {"shape": "mesh", "mesh_file": str(odd)}})
     (tmp_path / "c.toml").write_text(cfg.dumps(case))
     assert cfg.load_case(tmp_path / "c.toml") == case
+
+
+def test_a_blank_name_is_refused():
+    with pytest.raises(ConfigError, match="name"):
+        cfg.case_from_dict({"name": "   "})

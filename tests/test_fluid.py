@@ -630,3 +630,8 @@ def test_energetics_max_speed_anywhere_on_a_line(dim, n, where):
     v, f = rng.standard_normal(grid.vector_shape), rng.standard_normal(grid.vector_shape)
     v[(1,) + (n // 2,) * (dim - 1) + (where,)] = 9.0
     assert ns.energetics(v, f)[3] == float(np.sqrt(np.max(np.sum(v * v, axis=0))))
+
+
+def test_a_viscosity_over_density_that_overflows_is_refused():
+    with pytest.raises(ValueError, match=r"viscosity / density must be finite, got 0\.01 / 1e-320"):
+        NavierStokes(PeriodicGrid(8, 1.0, 2), 1e-320, 0.01)

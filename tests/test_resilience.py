@@ -784,3 +784,11 @@ def test_a_resume_at_or_past_its_end_runs_nothing_and_says_so(tmp_path, caplog):
         assert "nothing to run: the checkpoint is at or past the end asked for" in caplog.text
         assert (out / "series.csv").read_bytes() == series and again["steps"] == first["steps"]
         caplog.clear()
+
+
+def test_snapshot_times_after_the_end_are_said(tmp_path, caplog):
+    import logging
+
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        Run(membrane_case("time.t_end=0.05", "output.snapshot_times=[0.0, 0.02, 0.1]"), tmp_path).series.close()
+    assert "output.snapshot_times [0.1] are after time.t_end = 0.05 s: not taken by this run" in caplog.text

@@ -683,3 +683,13 @@ def test_a_rank_without_cells_builds_the_solid(tmp_path):
     assert comm.allreduce(m.mesh.topology.index_map(2).size_local) == 1
     solid = QuasiStaticSolid(m, NeoHookean(E=1.0, nu=0.3))
     assert solid.strain_energy() == 0.0 and solid.material_fingerprint.shape == (10,)
+
+
+def test_a_solid_refuses_a_non_mesh_a_complex_displacement_and_names_a_nan_state():
+    with pytest.raises(ConfigError, match="mesh must be a dolfinx mesh or an fsi.solid SolidMesh .*got NoneType"):
+        QuasiStaticSolid(None, NeoHookean(E=1.0, nu=0.3))
+    solid = QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 2, 2), NeoHookean(E=1.0, nu=0.3))
+    with pytest.raises(ConfigError, match="array of real numbers"):
+        solid.solve(np.zeros(solid.boundary_points.shape, dtype=complex))
+    with pytest.raises(ConfigError, match="a solid state must be finite, got"):
+        solid.set_state(np.full_like(solid.state(), np.nan))

@@ -95,6 +95,8 @@ class _Stepper:
         self.density = _positive("density", density)
         self.viscosity = _non_negative("viscosity", viscosity)
         self.nu = self.viscosity / self.density
+        if not math.isfinite(self.nu):
+            raise ValueError(f"viscosity / density must be finite, got {self.viscosity!r} / {self.density!r}")
         self.ops = SCHEMES[scheme](grid)
         self.scheme = self.ops.scheme
 

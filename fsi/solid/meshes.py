@@ -36,7 +36,12 @@ class SolidMesh:
 
 
 def as_solid_mesh(mesh):
-    return mesh if isinstance(mesh, SolidMesh) else SolidMesh(mesh)
+    if isinstance(mesh, SolidMesh):
+        return mesh
+    if not (hasattr(mesh, "topology") and hasattr(mesh, "geometry")):
+        raise ConfigError(f"mesh must be a dolfinx mesh or an fsi.solid SolidMesh (e.g. disk_mesh(...)), "
+                          f"got {type(mesh).__name__}")
+    return SolidMesh(mesh)
 
 
 def _positive(name, value):

@@ -571,9 +571,11 @@ class QuasiStaticSolid:
         M, dim = self.num_boundary_dofs, self.dim
         error = None
         try:
+            if np.iscomplexobj(u_b):
+                raise TypeError("complex")
             u_b = np.zeros((M, dim)) if u_b is None else np.array(u_b, dtype=float)  # a copy
         except (TypeError, ValueError):
-            error = f"boundary displacement u_b must be an (M, dim) = {(M, dim)} array of numbers, got {u_b!r}"
+            error = f"boundary displacement u_b must be an (M, dim) = {(M, dim)} array of real numbers, got {u_b!r}"
         else:
             if u_b.shape != (M, dim):
                 error = f"boundary displacement has shape {u_b.shape}, expected {(M, dim)}"
@@ -788,11 +790,11 @@ class QuasiStaticSolid:
         fits = (head[0] == n_u and n_b in (0, n_res) and head[2] == M and 0 <= n_hist <= len(self._EXTRAPOLATE)
                 and a.size == size and (not current or head[9] == n_loads))
         error = None
-        if not bare and not fits:
+        if not np.all(np.isfinite(a)):
+            error = f"a solid state must be finite, got {int(np.sum(~np.isfinite(a)))} non-finite entries"
+        elif not bare and not fits:
             error = (f"a solid state of size {a.size} does not fit this solid ({n_u} dofs on this rank, "
                      f"{self.num_boundary_dofs} boundary points): another mesh or rank count?")
-        elif not np.all(np.isfinite(a)):
-            error = f"a solid state must be finite, got {int(np.sum(~np.isfinite(a)))} non-finite entries"
         self._agree(error)
         if self.comm.allreduce(bare, op=MPI.LOR):  # a bare displacement (on some rank: on all)
             self._restore(a.copy())
