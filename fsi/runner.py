@@ -231,7 +231,7 @@ class _Progress:
         self.last = now
         frac = min(t / self.t_end, 1.0)
         done = (t - t0) / (self.t_end - t0) if self.t_end > t0 else 1.0
-        eta = (now - self.start) * (1 - done) / done if done > 0 else math.nan
+        eta = max(0.0, (now - self.start) * (1 - done) / done) if done > 0 else math.nan  # t may pass t_end
         text = f"{self.name}: step {step} t={t * 1e3:.4f} ms E/E0={ratio:.4f} ETA {eta:.0f} s"
         if self.tty:
             sys.stderr.write(f"\r[{'#' * int(30 * frac):<30}] {text}   " + ("\n" if force else ""))
