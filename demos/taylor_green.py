@@ -55,6 +55,7 @@ import sys
 import time
 
 import numpy as np
+from mpi4py import MPI
 
 from fsi.fluid import NavierStokes, PeriodicGrid
 # -
@@ -105,10 +106,12 @@ def run(n, scheme):
 # The order between two runs is $\log(E_2/E_1)/\log(h_2/h_1)$; it should be close to 2 for
 # both schemes, and the divergence (each scheme's own) at round-off.
 
-print(f"Taylor-Green vortex, T = {T}, dt = {cfl} h, rho = {density}, mu = {viscosity}")
-print(f"{'scheme':>10} {'n':>5} {'steps':>6} {'max error':>12} {'order':>6} {'max |D.v|':>10} {'ms/step':>8}")
-for scheme in ("collocated", "staggered"):
-    results = [run(n, scheme) for n in sizes]
-    for k, (n, (h, err, div, steps, elapsed)) in enumerate(zip(sizes, results)):
-        order = "" if k == 0 else f"{np.log(err / results[k - 1][1]) / np.log(h / results[k - 1][0]):6.2f}"
-        print(f"{scheme:>10} {n:5d} {steps:6d} {err:12.3e} {order:>6} {div:10.1e} {1e3 * elapsed / steps:8.2f}")
+# The fluid alone runs serially here: under mpirun rank 0 runs it, the other ranks wait.
+if MPI.COMM_WORLD.rank == 0:
+    print(f"Taylor-Green vortex, T = {T}, dt = {cfl} h, rho = {density}, mu = {viscosity}")
+    print(f"{'scheme':>10} {'n':>5} {'steps':>6} {'max error':>12} {'order':>6} {'max |D.v|':>10} {'ms/step':>8}")
+    for scheme in ("collocated", "staggered"):
+        results = [run(n, scheme) for n in sizes]
+        for k, (n, (h, err, div, steps, elapsed)) in enumerate(zip(sizes, results)):
+            order = "" if k == 0 else f"{np.log(err / results[k - 1][1]) / np.log(h / results[k - 1][0]):6.2f}"
+            print(f"{scheme:>10} {n:5d} {steps:6d} {err:12.3e} {order:>6} {div:10.1e} {1e3 * elapsed / steps:8.2f}")

@@ -21,6 +21,7 @@ def _run(cmd, tmp_path, out=True):
         env["FSI_DEMO_OUT"] = str(tmp_path)
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, f"{' '.join(cmd)} failed:\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    return p.stdout
 
 
 def test_demos_exist():
@@ -34,4 +35,5 @@ def test_demo_serial(demo, tmp_path):
 
 @pytest.mark.parametrize("demo", DEMOS, ids=lambda p: p.stem)
 def test_demo_mpi(demo, tmp_path):
-    _run(MPIRUN + [sys.executable, str(demo)], tmp_path, out=False)
+    lines = [ln for ln in _run(MPIRUN + [sys.executable, str(demo)], tmp_path, out=False).splitlines() if ln.strip()]
+    assert lines and len(set(lines)) == len(lines), lines  # each result said once, not once a rank
