@@ -181,14 +181,15 @@ class IBConfig(_Section):
     than ``sample_spacing`` grid spacings get bridge points that close the gap (fsi.ib.sampling;
     0: none); and the leak guard: a run stops when neighbouring markers are more than
     ``max_marker_gap`` grid spacings apart (or twice their initial gap, where the
-    pre-deformation opened one)."""
+    pre-deformation opened one; 0: 2 for a FE solid with facet sampling, else 1)."""
 
     SECTION = "ib"
     kernel: str = "peskin4"
-    # 2 h: the collocated scheme's grid-scale boundary noise stretches a FE boundary's marker
-    # spacing from h/2 to about h within 0.15 ms (1.0 stopped the default case at step 236 of
-    # 987; measured), while facet sampling keeps bridge points within 3/4 h along the facets.
-    max_marker_gap: float = 2.0
+    # 0: auto, 2 h for a FE solid with facet sampling (the collocated scheme's grid-scale boundary
+    # noise stretches its marker spacing from h/2 to about h within 0.15 ms: 1 h stopped the
+    # default case at step 236 of 987, measured; the samples keep bridge points within
+    # sample_spacing along the facets), else 1 h (a membrane's markers are its only bridge points).
+    max_marker_gap: float = 0.0
     # 3/4 h: above the meshes' own boundary spacing (h/2 by default, facets up to ~0.6 h), so only
     # facets the deformation stretched are sampled (measured: the seed's jump facets).
     sample_spacing: float = 0.75
@@ -198,8 +199,8 @@ class IBConfig(_Section):
         _check(self.sample_spacing >= 0, self.SECTION, "sample_spacing", self.sample_spacing,
                "0 (no facet sampling) or a positive distance in grid spacings h: boundary facets longer "
                "than it get bridge points")
-        _check(self.max_marker_gap > 0, self.SECTION, "max_marker_gap", self.max_marker_gap,
-               "a positive distance in grid spacings h: neighbouring markers further apart stop the run")
+        _check(self.max_marker_gap >= 0, self.SECTION, "max_marker_gap", self.max_marker_gap,
+               "0 (auto) or a positive distance in grid spacings h: neighbouring markers further apart stop the run")
 
 
 @dataclass(frozen=True)

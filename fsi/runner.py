@@ -108,6 +108,14 @@ def stable_dt(case: cfg.Case) -> float:
     return k * fl.h * math.sqrt(fl.density / so.E)
 
 
+def marker_gap(case: cfg.Case) -> float:
+    """The leak guard's marker gap in h: ib.max_marker_gap, or for 0 (auto) 2 for a FE solid with
+    facet sampling and 1 otherwise (see fsi.config.IBConfig)."""
+    if case.ib.max_marker_gap > 0:
+        return case.ib.max_marker_gap
+    return 2.0 if case.solid.kind == "fe" and case.ib.sample_spacing > 0 else 1.0
+
+
 def memory_estimate(case: cfg.Case) -> tuple[float, float, float]:
     """(bytes in all, the fluid grid's, the FE solid's) a run of ``case`` needs, roughly: from peak
     resident sizes measured here (a process ~0.2 GB; the grid ~90 B a point and component, 2D
@@ -302,8 +310,10 @@ class Run:
                               f"{coarse:.3g} h apart, and ib.sample_spacing = 0 adds no points between them: "
                               f"fluid would leak through; mesh the boundary at <= h, or set ib.sample_spacing")
         # The seed's pre-deformation opens gaps at its jumps (about 1.5 h at n = 128), which
-        # its first steps widen a little: the guard allows each pair max(h, 2 x its initial gap).
-        self.max_gap = np.maximum(case.ib.max_marker_gap * self.grid.h, 2 * self._gaps(X0))
+        # its first steps widen a little: the guard allows each pair the larger of the leak
+        # guard's gap and twice its initial gap.
+        self.marker_gap = marker_gap(case)
+        self.max_gap = np.maximum(self.marker_gap * self.grid.h, 2 * self._gaps(X0))
         spacing = case.ib.sample_spacing * self.grid.h if case.ib.sample_spacing > 0 else None
         self.solver = CoupledSolver(self.ns, self.structure, case.ib.kernel, X0=X0, sample_spacing=spacing)
         self.dissipated = 0.0
@@ -350,12 +360,15 @@ class Run:
         """The checkpoint's (structure state, the rest), if this run may resume from it."""
         mine, st = checkpoint.read(self.out, self.comm)
         then, now = str(st.get("case", "")), _physics(self.case, self.material)
-        if then and then != now:
-            old, new = (dict(line.split(" = ", 1) for line in x.splitlines() if " = " in line) for x in (then, now))
+        # As key = value lines; the guards are not physics (an older fsi's checkpoint has them).
+        old, new = ({k: v for k, v in (line.split(" = ", 1) for line in x.splitlines() if " = " in line)
+                     if k not in _GUARDS} for x in (then, now))
+        if then and old != new:
             diff = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
-            raise FsiError(f"--resume {self.out}: the checkpoint is of another case ({', '.join(diff)} differ); "
-                           f"resume with the case it was written with (only time.t_end, time.max_steps and "
-                           f"[output] may change)")
+            said = ", ".join(f"{k}: {old.get(k, 'none')} then, {new.get(k, 'none')} now" for k in diff)
+            raise FsiError(f"--resume {self.out}: the checkpoint is of another case ({said}); resume with the "
+                           f"case it was written with (only time.t_end, time.max_steps, the guards "
+                           f"ib.max_marker_gap and time.cfl_limit, and [output] may change)")
         return mine, st
 
     def _resume(self, mine, st):
@@ -493,7 +506,7 @@ class Run:
         if np.max(excess) > 1:
             k = np.argmax(excess)
             raise _located(where, f"neighbouring markers are {gaps[k] / h:.4g} h apart (more than "
-                           f"{self.max_gap[k] / h:.4g} h: ib.max_marker_gap = {self.case.ib.max_marker_gap} h "
+                           f"{self.max_gap[k] / h:.4g} h: the leak guard's {self.marker_gap:g} h (ib.max_marker_gap) "
                            f"or twice the pair's initial gap): fluid leaks through the boundary; use a "
                            f"finer solid.spacing, or a smaller time.dt = {self._smaller_dt(2):.3e} "
                            f"if the boundary is being torn")
@@ -627,6 +640,10 @@ def _clear_outputs(out: Path):
             shutil.rmtree(path)
 
 
+# The run's guards: they stop a run, never change its results, so a resume may change them.
+_GUARDS = ("ib.max_marker_gap", "time.cfl_limit")
+
+
 def _physics(case: cfg.Case, material=None) -> str:
     """The case's values that a resumed run must share with the checkpoint's (all but the run's
     length and its output), as ``section.key = value`` lines; a material of the caller's own is
@@ -637,7 +654,7 @@ def _physics(case: cfg.Case, material=None) -> str:
         d["solid"]["material"] = f"{type(material).__name__}({getattr(material, 'name', '')})"
     d["time"] = {k: v for k, v in d["time"].items() if k not in ("t_end", "max_steps")}
     return "\n".join(f"{sec}.{k} = {cfg._toml_value(v)}" for sec, vals in d.items() if isinstance(vals, dict)
-                     for k, v in vals.items())
+                     for k, v in vals.items() if f"{sec}.{k}" not in _GUARDS)
 
 
 def _max_op():

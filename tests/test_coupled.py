@@ -159,7 +159,7 @@ def test_a_users_material_runs_coupled(tmp_path):
     run_case(case, tmp_path / "mine", material=mine)
     a, b = (read_series(tmp_path / d / "series.csv") for d in ("builtin", "mine"))
     assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
-    with pytest.raises(FsiError, match=r"another case \(solid\.material differ"):
+    with pytest.raises(FsiError, match=r'another case \(solid\.material: "Material\(mine\)" then, "neo-hookean" now\)'):
         run_case(case, tmp_path / "mine", resume=True)
     # Another energy under the same name: the checkpoint's fingerprint (psi and P at a test
     # deformation) tells; an equal material (a new object) resumes.

@@ -205,9 +205,14 @@ def test_resume_refuses_another_case_or_no_checkpoint(tmp_path):
     run_case(case, tmp_path / "a")
     other = membrane_case("time.t_end=0.05", "fluid.viscosity=0.02")
     before = (tmp_path / "a" / "case.toml").read_text()
-    with pytest.raises(FsiError, match=r"another case \(fluid\.viscosity differ\)"):
+    with pytest.raises(FsiError, match=r"another case \(fluid\.viscosity: 0\.01 then, 0\.02 now\)"):
         run_case(other, tmp_path / "a", resume=True)
     assert (tmp_path / "a" / "case.toml").read_text() == before  # a refused resume changes nothing
+    # The guards are not physics: a resume may change them (and an older fsi's checkpoint holds
+    # them among its case's values: a changed default must not refuse it).
+    guarded = membrane_case("time.t_end=0.06", "output.checkpoint_every=2", "ib.max_marker_gap=3.0",
+                            "time.cfl_limit=0.5")
+    run_case(guarded, tmp_path / "a", resume=True)
     with pytest.raises(FsiError, match="no checkpoint.npz there"):
         run_case(case, tmp_path / "empty", resume=True)
     # A longer t_end continues the run: the same rows as a run to the longer end at once.
@@ -330,7 +335,7 @@ def test_guard_markers_drift_apart(tmp_path):
     with pytest.raises(InstabilityError) as info:
         run._check(rep, f"case: step 1, t = {0.5 * run.dt:.6e} s")
     msg = str(info.value)
-    assert "step 1, t = " in msg and "neighbouring markers are" in msg and "ib.max_marker_gap = 1.0 h" in msg
+    assert "step 1, t = " in msg and "neighbouring markers are" in msg and "the leak guard's 1 h (ib.max_marker_gap)" in msg
     gap = float(msg.split("markers are ")[1].split()[0])
     assert gap > 2.5 and "leaks" in msg and "time.dt = " in msg
     run.solver.X_half = good
