@@ -10,6 +10,7 @@ the same number of MPI ranks (each rank's solid state is its share of the distri
 
 from __future__ import annotations
 
+import io
 import os
 import zipfile
 from pathlib import Path
@@ -28,11 +29,19 @@ def write(directory, comm, structure_state: np.ndarray, **state):
         return
     path = Path(directory) / NAME
     tmp = path.with_name(NAME + ".tmp")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, ranks=comm.size, **{f"structure_{r}": p for r, p in enumerate(parts)},
-                 **{k: np.asarray(v) for k, v in state.items()})
-        fh.flush()
-        os.fsync(fh.fileno())
+    # Zipped in memory, then written in one go (as fsi.io.save_snapshot): a failed write (a full
+    # disk) raises once, naming the file, and leaves no half-written temporary behind.
+    buf = io.BytesIO()
+    np.savez(buf, ranks=comm.size, **{f"structure_{r}": p for r, p in enumerate(parts)},
+             **{k: np.asarray(v) for k, v in state.items()})
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(buf.getbuffer())
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise OSError(e.errno, e.strerror, str(path)) from None
     os.replace(tmp, path)
     # The rename itself must reach the disk too.
     fd = os.open(path.parent, os.O_RDONLY)

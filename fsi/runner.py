@@ -577,6 +577,18 @@ class Run:
                     raise Interrupted(f"{case.name}: stopped by {signal.Signals(signum).name} after step {n} "
                                       f"(t = {s.t:.6e} s); checkpoint written; continue with --resume {self.out}",
                                       EXIT_STATUS[signum])
+            # Snapshots asked for between the last step's midpoint and t_end (t_end itself, often)
+            # show that step, at its midpoint time, as every snapshot does (the solid is solved
+            # there). A run cut short by time.max_steps leaves them to its resume's steps, which
+            # take them where the uninterrupted run does.
+            end = s.t * (1 + 1e-12)
+            if s.step_index >= self.steps_to_end:
+                if last is not None and self.pending_snaps and self.pending_snaps[0] <= end:
+                    self._snapshot(*last)
+                    self.pending_snaps = [t for t in self.pending_snaps if t > end]
+                self.snapped_until = max(self.snapped_until, end)
+            self.write_checkpoint()
+            summary = self._summary()  # the end's writes, too, fail as the steps' do
         except (InstabilityError, SolidSolveError) as e:
             self.write_checkpoint(before)  # the last good state: the failed step was not committed
             raise type(e)(f"{e}\n(output so far and a checkpoint of step {s.step_index} are in {self.out})") from e
@@ -590,19 +602,8 @@ class Run:
                 signal.signal(sig, h)
             if self.rank == 0:
                 self.series.close()
-        # Snapshots asked for between the last step's midpoint and t_end (t_end itself, often)
-        # show that step, at its midpoint time, as every snapshot does (the solid is solved
-        # there). A run cut short by time.max_steps leaves them to its resume's steps, which
-        # take them where the uninterrupted run does.
-        end = s.t * (1 + 1e-12)
-        if s.step_index >= self.steps_to_end:
-            if last is not None and self.pending_snaps and self.pending_snaps[0] <= end:
-                self._snapshot(*last)
-                self.pending_snaps = [t for t in self.pending_snaps if t > end]
-            self.snapped_until = max(self.snapped_until, end)
-        self.write_checkpoint()
         progress.update(s.step_index, s.t, t_start, ratio, force=True)
-        return self._summary()
+        return summary
 
     def _summary(self) -> dict:
         s, fl = self.solver, self.case.fluid

@@ -797,3 +797,22 @@ def test_snapshot_times_after_the_end_are_said(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="fsi"):
         Run(membrane_case("time.t_end=0.05", "output.snapshot_times=[0.0, 0.02, 0.1]"), tmp_path).series.close()
     assert "output.snapshot_times [0.1] are after time.t_end = 0.05 s: not taken by this run" in caplog.text
+
+
+@pytest.mark.parametrize("full_file, snaps, kept", [
+    ("snapshot_001.npz.tmp.npz", "[0.0, 0.2]", "its checkpoint of step 20"),  # the end's snapshot
+    ("checkpoint.npz.tmp", "[0.0]", "(no checkpoint yet: run it again)")])  # a checkpoint itself
+def test_a_full_disk_at_the_end_or_in_a_checkpoint_is_one_line(tmp_path, full_file, snaps, kept):
+    """The writes after the last step (the snapshot at t_end, the final checkpoint) and every
+    checkpoint's fail as the steps' do: one line naming the file, no temporary left behind."""
+    case = membrane_case("time.t_end=0.2", "output.checkpoint_every=20", f"output.snapshot_times={snaps}")
+    path = write_case(tmp_path, case)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / full_file).symlink_to("/dev/full")
+    failed = run_cli("run", str(path), "-o", str(out))
+    err = failed.stderr
+    assert failed.returncode == 2 and "Traceback" not in err and "Exception ignored" not in err, err
+    target = out / full_file.replace(".tmp.npz", "").replace(".tmp", "")
+    assert f"writing the output failed ([Errno 28] No space left on device: '{target}'); " in err and kept in err
+    assert not (out / full_file).is_symlink()
