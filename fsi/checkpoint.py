@@ -86,7 +86,8 @@ def truncate_series(path, rows: int, columns=None):
         with open(path, "rb") as fh:
             lines = fh.read().split(b"\n")
     except OSError as e:
-        raise FsiError(f"{path} cannot be read ({e.strerror}): the checkpoint's series is gone; {afresh}") from None
+        raise FsiError(f"{path} cannot be read ({e.strerror}): the checkpoint's series is gone; start the case "
+                       f"afresh (fsi run -o)") from None
     whole = lines[:-1]  # the text after the last newline is a torn line (or empty)
     if len(whole) < rows + 1:  # a header and the rows the checkpoint counts
         raise FsiError(f"{path} has {max(len(whole) - 1, 0)} whole data rows, fewer than the {rows} its "

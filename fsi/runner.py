@@ -281,8 +281,7 @@ class Run:
         # A resume is checked (ranks, case) before the set-up. Nothing in the folder changes
         # until the set-up has succeeded: a refused run leaves the earlier one's output whole.
         resumed = self._resumable() if resume else None
-        if self.rank == 0:
-            make_folder(outdir)
+        self._on_rank0(lambda: make_folder(outdir))
         self.wall0 = time.perf_counter()
         self.grid = PeriodicGrid(fl.n, fl.length, fl.dim)
         if self.comm.size > 1:  # the fluid grid in slabs over the ranks (P = 1: today's serial stepper)
@@ -381,8 +380,8 @@ class Run:
         self.dissipated, self.rows, self.snapshots = float(st["dissipated"]), int(st["rows"]), int(st["snapshots"])
         self.E0, self.A0 = float(st["E0"]), float(st["A0"])
         self.checkpointed = s.step_index
+        self._on_rank0(lambda: checkpoint.truncate_series(self.out / "series.csv", self.rows, COLUMNS))
         if self.rank == 0:
-            checkpoint.truncate_series(self.out / "series.csv", self.rows, COLUMNS)
             self.series = SeriesWriter(self.out / "series.csv", COLUMNS, append=True)
             if self.pvd.path.exists():
                 self.pvd.entries = [(float(t), f"fields/fluid_{k:03d}.vti")
@@ -396,6 +395,20 @@ class Run:
             log.info("%s: nothing to run: the checkpoint is at or past the end asked for (time.t_end = %.6e s, "
                      "time.max_steps = %d: step %d)", self.case.name, self.case.time.t_end,
                      self.case.time.max_steps, self.n_steps)
+
+    def _on_rank0(self, check):
+        """Run ``check`` (a file check that raises FsiError) on rank 0, the one that writes, and
+        raise its error on every rank: the others would otherwise go on into the run's
+        collectives and be stopped only by the command line's abort, seconds later."""
+        error = None
+        if self.rank == 0:
+            try:
+                check()
+            except FsiError as e:
+                error = e
+        error = self.comm.bcast(error, root=0)
+        if error is not None:
+            raise error
 
     def _check_checkpoint(self, st):
         """The checkpoint's arrays fit this run and are finite, before any is used."""

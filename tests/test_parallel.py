@@ -103,3 +103,18 @@ def test_study_and_plot_refuse_mpirun_and_case_prints_once(tmp_path):
     assert not (tmp_path / "st").exists()
     p = subprocess.run(base + ["case", "I"], env=MPI_ENV, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0 and p.stdout.count("[fluid]") == 1
+
+
+def test_a_file_check_of_rank_0_stops_every_rank_at_once(tmp_path):
+    """Checks of the files rank 0 writes (the -o folder, a resume's series) are raised on every
+    rank: one line, exit 2, not rank 1 running on into the collectives until the abort."""
+    f = tmp_path / "case.toml"
+    f.write_text(cfg.dumps(CASES["collagen-2d"]()))
+    base = ["mpirun", "-n", "2", sys.executable, "-m", "fsi", "run", str(f)]
+    assert subprocess.run(base + ["-o", str(tmp_path / "a")], env=MPI_ENV, capture_output=True, timeout=300).returncode == 0
+    (tmp_path / "a" / "series.csv").unlink()
+    for extra, message in ((["--resume", str(tmp_path / "a")], "series.csv cannot be read (No such file or directory)"),
+                           (["-o", "/proc/x"], "-o /proc/x: cannot make the folder")):
+        p = subprocess.run(base + extra, env=MPI_ENV, capture_output=True, text=True, timeout=120)
+        assert p.returncode != 0 and p.stderr.count(f"fsi: error: ") == 1 and message in p.stderr, p.stderr
+        assert "error on rank 0 of 2" not in p.stderr  # not the abort's
