@@ -331,7 +331,7 @@ def parse_override(text: str) -> tuple[list[str], object]:
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError as e:
-        if raw[:1] in '[{"\'':  # meant as an array, a table or a quoted string: say why not
+        if raw and raw[0] in '[{"\'':  # meant as an array, a table or a quoted string: say why not
             raise ConfigError(f"--set {text!r}: {raw!r} is not a TOML value ({e})") from None
         value = raw  # a bare word: the string (--set solid.material=neo-hookean)
     return keys, value

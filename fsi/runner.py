@@ -117,37 +117,59 @@ def marker_gap(case: cfg.Case) -> float:
 
 
 def memory_estimate(case: cfg.Case) -> tuple[float, float, float]:
-    """(bytes in all, the fluid grid's, the FE solid's) a run of ``case`` needs, roughly: from peak
-    resident sizes measured here (a process ~0.2 GB; the grid ~90 B a point and component, 2D
-    n = 512 / 1024; a P1 mesh node 5.5 kB in 2D, 21 kB in 3D at 9 300 nodes, growing as the
-    fill of its factorisation, N^(1/3) more a node). A mesh file's size is not known before
+    """(bytes in all, the fluid grid's, the FE solid's) a serial run of ``case`` needs, roughly:
+    from peak resident sizes measured here (a process ~0.2 GB; the grid ~90 B a point and
+    component, 2D n = 512 / 1024; a P1 mesh node 5.5 kB in 2D, 21 kB in 3D at 9 300 nodes,
+    growing as the fill of its factorisation, N^(1/3) more a node; an estimate of 1.22 GB
+    against 1.14 GB measured for a 3D ball at n = 48). A graded mesh counts its interior at the
+    interior spacing and a band at the boundary's; a mesh file's size is not known before
     meshing: not counted."""
     fl, so = case.fluid, case.solid
     grid = 90.0 * fl.dim * float(fl.n) ** fl.dim
-    solid, ell = 0.0, so.spacing * fl.h
+    solid = 0.0
     if so.kind == "fe" and so.shape != "mesh":
-        if fl.dim == 2:
-            nodes = 1.15 * math.pi * so.radius**2 / ell**2
-            solid = 5.5e3 * nodes
-        else:
-            volume = 4 / 3 * math.pi * so.radius**3 if so.shape == "ball" else math.pi * so.radius**2 * fl.length
-            nodes = 1.06 * volume / ell**3
-            solid = 21e3 * nodes * (nodes / 9300) ** (1 / 3)
+        edge = so.spacing * fl.h  # the boundary's
+        inner = max(edge, so.interior_spacing * fl.h)
+        r, d = so.radius, fl.dim
+        if d == 2:
+            bulk, skin = math.pi * r**2, 2 * math.pi * r
+        elif so.shape == "ball":
+            bulk, skin = 4 / 3 * math.pi * r**3, 4 * math.pi * r**2
+        else:  # fsi.solid.cylinder_mesh's: length 1
+            bulk, skin = math.pi * r**2, 2 * math.pi * r * (1 + r)
+        # The band where the grading leaves the boundary's spacing: about `inner` deep.
+        nodes = (1.15 if d == 2 else 1.06) * (bulk / inner**d + skin * (inner - edge) / edge**d)
+        solid = 5.5e3 * nodes if d == 2 else 21e3 * nodes * (nodes / 9300) ** (1 / 3)
     return 0.2e9 + grid + solid, grid, solid
 
 
-def _check_memory(case: cfg.Case) -> None:
-    """A ConfigError before any set-up when the case would not fit in this machine's memory."""
+def _check_memory(case: cfg.Case, comm) -> None:
+    """A ConfigError (on every rank) before any set-up when the case would not fit in memory:
+    on each node, its ranks' shares of the case (a process each, the rest divided over all
+    ranks) against the node's memory. FSI_MEMORY_CHECK=0 turns it off (a machine whose memory
+    this cannot see, or a solver that needs less, e.g. -solid_pc_type gamg)."""
+    if os.environ.get("FSI_MEMORY_CHECK", "1") == "0":
+        return
     need, grid, solid = memory_estimate(case)
     try:
         have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):  # not Linux: no check
-        return
-    if need > 0.9 * have:
-        raise ConfigError(f"this case needs about {need / 1e9:.3g} GB, more than this machine's {have / 1e9:.3g} GB: "
+        have = math.inf
+    from mpi4py import MPI
+
+    local = comm.Split_type(MPI.COMM_TYPE_SHARED) if comm.size > 1 else None
+    on_node = local.size if local is not None else 1
+    if local is not None:
+        local.Free()
+    node_need = on_node * (0.2e9 + (need - 0.2e9) / comm.size)
+    worst = comm.allreduce(node_need / (0.9 * have), op=MPI.MAX) if comm.size > 1 else node_need / (0.9 * have)
+    if worst > 1:
+        where = "this machine's" if comm.size == 1 else f"a node's ({on_node} of the {comm.size} ranks on it)"
+        raise ConfigError(f"this case needs about {need / 1e9:.3g} GB, more than {where} {have / 1e9:.3g} GB: "
                           f"the fluid grid (fluid.n = {case.fluid.n}, fluid.dim = {case.fluid.dim}) "
                           f"{grid / 1e9:.3g} GB, the solid's mesh (solid.spacing = {case.solid.spacing} h) "
-                          f"{solid / 1e9:.3g} GB; give a smaller fluid.n or a larger solid.spacing")
+                          f"{solid / 1e9:.3g} GB; give a smaller fluid.n or a larger solid.spacing, or more "
+                          f"nodes (FSI_MEMORY_CHECK=0 skips this estimate)")
 
 
 def time_step(case: cfg.Case) -> float:
@@ -268,7 +290,7 @@ class Run:
         self.rank = self.comm.rank
         fl = case.fluid
         self.dt = time_step(case)
-        _check_memory(case)
+        _check_memory(case, self.comm)
         self.n_steps = self.steps_to_end = int(math.ceil(case.time.t_end / self.dt - 1e-9))
         if case.time.max_steps:
             self.n_steps = min(self.n_steps, case.time.max_steps)

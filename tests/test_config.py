@@ -69,8 +69,8 @@ def test_overrides_are_toml_values(tmp_path):
     with pytest.raises(ConfigError, match="fluid.n"):
         cfg.load_case(p, ["fluid.n=65"])
     # Spaces around the parts; a bare word is a string; a broken array, table or string says so.
-    case = cfg.load_case(p, [" fluid . n = 32 ", "solid.material=mooney-rivlin"])
-    assert (case.fluid.n, case.solid.material) == (32, "mooney-rivlin")
+    case = cfg.load_case(p, [" fluid . n = 32 ", "solid.material=mooney-rivlin", "solid.mesh_file="])
+    assert (case.fluid.n, case.solid.material, case.solid.mesh_file) == (32, "mooney-rivlin", "")
     for text in ("solid.centre=[0.5, 0.5", 'name="open', "solid.centre={x = 1"):
         with pytest.raises(ConfigError, match=rf"^--set {re.escape(repr(text))}: .* is not a TOML value \("):
             cfg.load_case(p, [text])

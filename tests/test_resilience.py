@@ -773,6 +773,22 @@ def test_a_case_too_big_for_the_machine_is_refused_before_any_set_up(tmp_path, s
     assert not (tmp_path / "out").exists()
     default = memory_estimate(collagen_case("fluid.n=128"))  # the study's: 0.2 GB a process, measured
     assert 0.2e9 < default[0] < 0.3e9
+    graded = memory_estimate(collagen_case("fluid.n=128", "solid.interior_spacing=1.0"))
+    assert graded[2] < default[2] / 2  # a graded mesh counted at its own spacings
+
+
+def test_the_memory_check_can_be_turned_off(monkeypatch):
+    """FSI_MEMORY_CHECK=0: a machine whose memory the estimate cannot see (or a leaner solver)."""
+    from mpi4py import MPI
+
+    from fsi.runner import _check_memory
+
+    monkeypatch.setenv("FSI_MEMORY_CHECK", "0")
+
+    _check_memory(collagen_case("fluid.n=65536"), MPI.COMM_WORLD)  # no error
+    monkeypatch.setenv("FSI_MEMORY_CHECK", "1")
+    with pytest.raises(ConfigError, match="FSI_MEMORY_CHECK=0 skips this estimate"):
+        _check_memory(collagen_case("fluid.n=65536"), MPI.COMM_WORLD)
 
 
 def test_a_resume_at_or_past_its_end_runs_nothing_and_says_so(tmp_path, caplog):
