@@ -9,7 +9,7 @@ VENV=${FSI_VENV:-.venv}
 pkgs=(python3-dolfinx python3-petsc4py python3-mpi4py python3-ufl python3-basix python3-ffcx
       python3-gmsh python3-meshio python3-mpi4py-fft python3-matplotlib python3-scipy
       python3-numpy python3-venv python3-pip python3-setuptools python3-wheel
-      python3-pytest python3-hypothesis python3-dev openmpi-bin make git g++)
+      python3-pytest python3-hypothesis python3-h5py python3-dev openmpi-bin make git g++)
 . /etc/os-release
 # Debian 13 ships no python3-pyfftw: there pip brings it into the venv below.
 [ "${VERSION_CODENAME:-}" = bookworm ] && pkgs+=(python3-pyfftw)
