@@ -181,6 +181,9 @@ def time_step(case: cfg.Case) -> float:
             f"fluid.density and fluid.n) = {dt:.6g} s" if auto else f"time.dt = {dt!r} s")
     if not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"{what} is not a positive finite number: check those values' magnitudes")
+    if not auto and dt > stable_dt(case):  # it may well run (the estimate keeps a margin): say so
+        log.warning("time.dt = %g s is above the stability estimate %g s (the auto dt is %g x it): the run may "
+                    "stop as unstable", dt, stable_dt(case), case.time.safety)
     if dt > case.time.t_end:
         raise ConfigError(f"{what} is longer than time.t_end = {case.time.t_end!r} s: the run would be one "
                           f"step past its end or none; give a longer time.t_end or a smaller time.dt")
@@ -349,7 +352,8 @@ class Run:
         except SolidSolveError as e:
             raise SolidSolveError(f"{case.name}: step 0, t = 0: the initial deformation (solid.initial = "
                                   f"{case.solid.initial!r}, solid.compression = {case.solid.compression}) has no "
-                                  f"equilibrium: {e}; try a smaller solid.compression or a finer mesh") from e
+                                  f"equilibrium: {e}; try a smaller solid.compression or a finer mesh, or check the "
+                                  f"material (solid.E = {case.solid.E:g}, solid.nu = {case.solid.nu:g})") from e
         self.E0 = self.structure.energy()
         # In 3D the enclosed volume, from the boundary's triangles (P1; none above: NaN).
         self._triangles = (self.structure.solid.boundary_facets if fe and fl.dim == 3 else None)

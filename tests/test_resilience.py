@@ -306,6 +306,7 @@ def test_guard_solid_fails_by_name(tmp_path):
     msg = str(info.value)
     if msg.startswith("I: step 0, t = 0"):
         assert "has no equilibrium" in msg and "J" in msg and "solid.compression = 0.62" in msg, msg
+        assert "check the material (solid.E = 2.138e+07, solid.nu = 0.27)" in msg, msg
         return
     with np.load(out / checkpoint.NAME) as z:
         step, rows, v = int(z["step"]), int(z["rows"]), z["v"]
@@ -507,8 +508,8 @@ def test_fresh_run_clears_an_earlier_runs_output(tmp_path):
     (out / "snapshot_mine.npz").write_text("a user's")
     before = sorted(p.name for p in out.iterdir())
     record = (out / "case.toml").read_text()
-    with pytest.raises(SolidSolveError):  # refused in its set-up: no equilibrium
-        Run(collagen_case("solid.compression=0.9"), out)
+    with pytest.raises(SolidSolveError, match=r"no equilibrium: .*or check the material \(solid\.E = "):
+        Run(collagen_case("solid.compression=0.9"), out)  # refused in its set-up
     assert sorted(p.name for p in out.iterdir()) == before
     assert (out / "case.toml").read_text() == record  # still the case of the output beside it
     # An earlier run's VTX folders (dolfinx with ADIOS2, Debian 13) go too; a user's stay.
@@ -832,3 +833,17 @@ def test_a_full_disk_at_the_end_or_in_a_checkpoint_is_one_line(tmp_path, full_fi
     target = out / full_file.replace(".tmp.npz", "").replace(".tmp", "")
     assert f"writing the output failed ([Errno 28] No space left on device: '{target}'); " in err and kept in err
     assert not (out / full_file).is_symlink()
+
+
+def test_an_explicit_dt_above_the_stability_estimate_is_said(tmp_path, caplog):
+    """It may run (the estimate keeps a margin), so a warning, not a refusal; the auto dt none."""
+    import logging
+
+    auto = stable_dt(membrane_case())
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        Run(membrane_case(f"time.dt={2 * auto!r}", "time.t_end=0.05"), tmp_path / "a").series.close()
+    assert "is above the stability estimate" in caplog.text and "the run may stop as unstable" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        Run(membrane_case("time.t_end=0.05"), tmp_path / "b").series.close()
+    assert "stability estimate" not in caplog.text
