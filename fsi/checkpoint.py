@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from fsi.errors import FsiError
+from fsi.io import replace_file
 
 NAME = "checkpoint.npz"
 
@@ -29,20 +30,10 @@ def write(directory, comm, structure_state: np.ndarray, **state):
         return
     path = Path(directory) / NAME
     tmp = path.with_name(NAME + ".tmp")
-    # Zipped in memory, then written in one go (as fsi.io.save_snapshot): a failed write (a full
-    # disk) raises once, naming the file, and leaves no half-written temporary behind.
     buf = io.BytesIO()
     np.savez(buf, ranks=comm.size, **{f"structure_{r}": p for r, p in enumerate(parts)},
              **{k: np.asarray(v) for k, v in state.items()})
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(buf.getbuffer())
-            fh.flush()
-            os.fsync(fh.fileno())
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise OSError(e.errno, e.strerror, str(path)) from None
-    os.replace(tmp, path)
+    replace_file(path, buf.getbuffer(), tmp, fsync=True)
     # The rename itself must reach the disk too.
     fd = os.open(path.parent, os.O_RDONLY)
     try:
@@ -103,6 +94,4 @@ def truncate_series(path, rows: int, columns=None):
                 ok = False
             if not ok:
                 raise FsiError(f"{path}, line {i}: not {len(columns)} numbers: {afresh}")
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(b"\n".join(keep) + b"\n")
-    os.replace(tmp, path)
+    replace_file(path, b"\n".join(keep) + b"\n", path.with_name(path.name + ".tmp"))

@@ -119,19 +119,30 @@ class PVDCollection:
                              f"<Collection>\n{body}\n</Collection>\n</VTKFile>\n")
 
 
-def save_snapshot(path, **arrays):
-    """An npz of what a figure needs at one time (plotting reads these, never the solver)."""
-    # Zipped in memory, then written in one go: a write that fails (a full disk) raises once,
-    # naming the file, instead of numpy's ZipFile failing again when it is collected.
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in arrays.items()})
-    tmp = Path(str(path) + ".tmp.npz")
+def replace_file(path, data, tmp, fsync=False):
+    """``data`` (bytes) written to ``tmp`` in one go, then renamed over ``path``: a reader never
+    sees half a file. A write that fails (a full disk) removes ``tmp`` (half-written litter takes
+    room) and raises one OSError naming ``path``. Files zipped by numpy are built in memory
+    first (io.BytesIO) and passed here: numpy's ZipFile on a failing file raised a second time
+    when it was collected."""
+    path, tmp = Path(path), Path(tmp)
     try:
-        tmp.write_bytes(buf.getbuffer())
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
     except OSError as e:
-        tmp.unlink(missing_ok=True)  # no half-written litter (it takes room)
+        tmp.unlink(missing_ok=True)
         raise OSError(e.errno, e.strerror, str(path)) from None
     os.replace(tmp, path)
+
+
+def save_snapshot(path, **arrays):
+    """An npz of what a figure needs at one time (plotting reads these, never the solver)."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    replace_file(path, buf.getbuffer(), str(path) + ".tmp.npz")
 
 
 def oscillation_period(t: np.ndarray, signal: np.ndarray) -> float:

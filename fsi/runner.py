@@ -157,13 +157,13 @@ def _check_memory(case: cfg.Case, comm) -> None:
         have = math.inf
     from mpi4py import MPI
 
-    local = comm.Split_type(MPI.COMM_TYPE_SHARED) if comm.size > 1 else None
-    on_node = local.size if local is not None else 1
-    if local is not None:
+    on_node = 1
+    if comm.size > 1:
+        local = comm.Split_type(MPI.COMM_TYPE_SHARED)
+        on_node = local.size
         local.Free()
     node_need = on_node * (0.2e9 + (need - 0.2e9) / comm.size)
-    worst = comm.allreduce(node_need / (0.9 * have), op=MPI.MAX) if comm.size > 1 else node_need / (0.9 * have)
-    if worst > 1:
+    if comm.allreduce(node_need / (0.9 * have), op=MPI.MAX) > 1:
         where = "this machine's" if comm.size == 1 else f"a node's ({on_node} of the {comm.size} ranks on it)"
         raise ConfigError(f"this case needs about {need / 1e9:.3g} GB, more than {where} {have / 1e9:.3g} GB: "
                           f"the fluid grid (fluid.n = {case.fluid.n}, fluid.dim = {case.fluid.dim}) "
@@ -175,15 +175,15 @@ def _check_memory(case: cfg.Case, comm) -> None:
 def time_step(case: cfg.Case) -> float:
     """The run's dt: ``time.dt``, or with ``"auto"`` ``time.safety`` x :func:`stable_dt`; a
     ConfigError when it is not a positive number, or longer than the run (time.t_end)."""
-    auto = case.time.dt == "auto"
-    dt = case.time.safety * stable_dt(case) if auto else case.time.dt
+    auto, estimate = case.time.dt == "auto", stable_dt(case)
+    dt = case.time.safety * estimate if auto else case.time.dt
     what = (f"the auto time.dt (time.safety x the stability estimate, from the solid's stiffness, "
             f"fluid.density and fluid.n) = {dt:.6g} s" if auto else f"time.dt = {dt!r} s")
     if not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"{what} is not a positive finite number: check those values' magnitudes")
-    if not auto and dt > stable_dt(case):  # it may well run (the estimate keeps a margin): say so
+    if not auto and dt > estimate:  # it may well run (the estimate keeps a margin): say so
         log.warning("time.dt = %g s is above the stability estimate %g s (the auto dt is %g x it): the run may "
-                    "stop as unstable", dt, stable_dt(case), case.time.safety)
+                    "stop as unstable", dt, estimate, case.time.safety)
     if dt > case.time.t_end:
         raise ConfigError(f"{what} is longer than time.t_end = {case.time.t_end!r} s: the run would be one "
                           f"step past its end or none; give a longer time.t_end or a smaller time.dt")
@@ -384,10 +384,8 @@ class Run:
     def _resumable(self):
         """The checkpoint's (structure state, the rest), if this run may resume from it."""
         mine, st = checkpoint.read(self.out, self.comm)
-        then, now = str(st.get("case", "")), _physics(self.case, self.material)
-        # As key = value lines; the guards are not physics (an older fsi's checkpoint has them).
-        old, new = ({k: v for k, v in (line.split(" = ", 1) for line in x.splitlines() if " = " in line)
-                     if k not in _GUARDS} for x in (then, now))
+        then = str(st.get("case", ""))
+        old, new = _physics_values(then), _physics_values(_physics(self.case, self.material))
         if then and old != new:
             diff = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
             said = ", ".join(f"{k}: {old.get(k, 'none')} then, {new.get(k, 'none')} now" for k in diff)
@@ -686,15 +684,22 @@ _GUARDS = ("ib.max_marker_gap", "time.cfl_limit")
 
 def _physics(case: cfg.Case, material=None) -> str:
     """The case's values that a resumed run must share with the checkpoint's (all but the run's
-    length and its output), as ``section.key = value`` lines; a material of the caller's own is
-    named in solid.material's place."""
+    length, its output and its guards: :func:`_physics_values`), as ``section.key = value``
+    lines; a material of the caller's own is named in solid.material's place."""
     d = cfg.case_to_dict(case)
     d.pop("output")
     if material is not None:
         d["solid"]["material"] = f"{type(material).__name__}({getattr(material, 'name', '')})"
     d["time"] = {k: v for k, v in d["time"].items() if k not in ("t_end", "max_steps")}
     return "\n".join(f"{sec}.{k} = {cfg._toml_value(v)}" for sec, vals in d.items() if isinstance(vals, dict)
-                     for k, v in vals.items() if f"{sec}.{k}" not in _GUARDS)
+                     for k, v in vals.items())
+
+
+def _physics_values(text: str) -> dict:
+    """{section.key: value} of a :func:`_physics` text (a checkpoint's, maybe an older fsi's),
+    without the guards."""
+    pairs = (line.split(" = ", 1) for line in text.splitlines() if " = " in line)
+    return {k: v for k, v in pairs if k not in _GUARDS}
 
 
 def _max_op():

@@ -24,7 +24,6 @@ import sys
 import warnings
 
 import basix
-
 import numpy as np
 import ufl
 from dolfinx import fem

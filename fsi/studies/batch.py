@@ -55,7 +55,6 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     ``fsi run`` command line."""
     from fsi.runner import time_step
 
-    out = make_folder(outdir)
     def folder(key, case):  # where a case runs, relative to outdir
         return str(Path(key) / case.name) if key else case.name
 
@@ -65,6 +64,7 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     if twice:  # one folder for two cases running side by side: each would overwrite the other
         raise ConfigError(f"name: the cases of a study need distinct names, got {twice} more than once "
                           f"(a --set name=... renames every case)")
+    out = make_folder(outdir)  # once the cases are known to fit in it
     # Longest first (by step count) keeps the jobs busy to the end.
     pending = sorted(folders, key=lambda fc: -fc[1].time.t_end / time_step(fc[1]))
     running: dict[str, tuple[subprocess.Popen, object]] = {}
