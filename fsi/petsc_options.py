@@ -42,10 +42,7 @@ def split(words, prefix: str) -> tuple[list[tuple[str, str | None]], list[str]]:
 def refusal(error, prefix: str) -> str:
     """What a PETSc.Error from setFromOptions says, as one line naming the options of ``prefix``
     (PETSc's own last lines: e.g. "Unable to find requested PC type bogus")."""
-    from petsc4py import PETSc
-
-    given = [f"-{k}" + ("" if v in (None, "") else f" {v}")
-             for k, v in PETSc.Options().getAll().items() if k.startswith(prefix)]
+    given = [f"-{k}" + ("" if v in (None, "") else f" {v}") for k, v in _given(prefix).items()]
     lines = [ln.split("] ", 1)[-1].strip() for ln in str(error).splitlines()[1:]]
     reason = next((ln for ln in reversed(lines) if ln), str(error))
     return f"PETSc refused the options -{prefix}... ({' '.join(sorted(given))}): {reason}"
@@ -66,3 +63,36 @@ def check(prefix: str) -> None:
         raise ConfigError(refusal(e, prefix)) from None
     finally:
         snes.destroy()
+
+
+UNUSED = "PETSc did not use"  # how a run's log says so (a study repeats it from its cases' logs)
+
+
+def unused(prefix: str) -> list[str]:
+    """The options of ``prefix`` in PETSc's database that nothing has read so far (misspelt, or
+    meant for a solver type not in use), as ``-key`` words: PETSc ignores them without a word.
+    petsc4py has no call for it, so PETSc's PetscOptionsUsed is called through the library
+    petsc4py is linked to."""
+    import ctypes
+
+    from petsc4py import PETSc
+
+    used = ctypes.CDLL(PETSc.__file__).PetscOptionsUsed  # found among the module's libraries
+    unread = []
+    for key in _given(prefix):
+        flag = ctypes.c_int(0)  # a PetscBool
+        if used(None, key.encode(), ctypes.byref(flag)) == 0 and not flag.value:
+            unread.append("-" + key)
+    return sorted(unread)
+
+
+def _given(prefix: str) -> dict:
+    """{key: value} of the options of ``prefix`` in PETSc's database (reading them marks none used)."""
+    from petsc4py import PETSc
+
+    return {k: v for k, v in PETSc.Options().getAll().items() if k.startswith(prefix)}
+
+
+def given(prefix: str) -> list[str]:
+    """The options of ``prefix`` in PETSc's database, as ``-key`` words."""
+    return sorted("-" + k for k in _given(prefix))

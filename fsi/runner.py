@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from fsi import checkpoint
+from fsi import checkpoint, petsc_options
 from fsi import config as cfg
 from fsi.coupling import CoupledSolver
 from fsi.errors import ConfigError, FsiError, InstabilityError, SolidSolveError
@@ -354,6 +354,12 @@ class Run:
                                   f"{case.solid.initial!r}, solid.compression = {case.solid.compression}) has no "
                                   f"equilibrium: {e}; try a smaller solid.compression or a finer mesh, or check the "
                                   f"material (solid.E = {case.solid.E:g}, solid.nu = {case.solid.nu:g})") from e
+        # The first solve has read what it will (a membrane has no PETSc solver at all).
+        unread = petsc_options.unused("solid_") if fe else petsc_options.given("solid_")
+        if unread and self.rank == 0:
+            log.warning("%s: %s %s (%s)", case.name, petsc_options.UNUSED, " ".join(unread),
+                        "misspelt, or for a solver type not in use" if fe else
+                        "they are for the FE solid's Newton solver; this solid is a membrane")
         self.E0 = self.structure.energy()
         # In 3D the enclosed volume, from the boundary's triangles (P1; none above: NaN).
         self._triangles = (self.structure.solid.boundary_facets if fe and fl.dim == 3 else None)

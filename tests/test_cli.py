@@ -58,14 +58,26 @@ def test_solid_petsc_options_pass_through(tmp_path):
     case.write_text(fsi_cli("case", "I").stdout)
     base = ["run", str(case), "-o", str(tmp_path / "out"), "--set", "fluid.n=32", "--set", "time.t_end=5e-6",
             "--set", "output.snapshot_times=[]", "--set", "output.fields=false"]
-    out = fsi_cli(*base, "-solid_snes_monitor", "-solid_snes_max_it", "30")
+    out = fsi_cli(*base, "-solid_snes_monitor", "-solid_snes_max_it", "30", "-solid_ksp_view", "ascii:ksp.txt",
+                  cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert "SNES Function norm" in out.stdout + out.stderr
+    assert "PETSc did not use" not in out.stderr  # a viewer read at the end of a solve included
+    assert "KSP Object" in (tmp_path / "ksp.txt").read_text()
     # Anywhere on the line: before the case file too (argparse once took "lu" for the case).
     # A flag right before the case file stays a flag (a .toml word is never an option's value).
     before = fsi_cli("run", "-solid_snes_max_it", "30", "-solid_snes_monitor", *base[1:])
     assert before.returncode == 0, before.stderr
     assert "SNES Function norm" in before.stdout + before.stderr
+    # PETSc ignores what it does not read: said, and the run goes on.
+    typo = fsi_cli(*base, "-solid_snes_max_it", "30", "-solid_snes_monitr")
+    assert typo.returncode == 0, typo.stderr
+    assert typo.stderr.count("PETSc did not use") == 1, typo.stderr
+    assert "I: PETSc did not use -solid_snes_monitr (misspelt, or for a solver type not in use)" in typo.stderr
+    membrane = fsi_cli(*base, "--set", "solid.kind=membrane", "--set", "time.t_end=0.02", "-solid_snes_monitor")
+    assert membrane.returncode == 0, membrane.stderr
+    assert ("PETSc did not use -solid_snes_monitor (they are for the FE solid's Newton solver; this solid is a "
+            "membrane)") in membrane.stderr
     for extra in (["--bogus"], ["-solid_snes_monitor", "--bogus"], ["-solid_pc_type=lu"]):
         bad = fsi_cli(*base, *extra)
         assert bad.returncode == 2 and f"unrecognized arguments: {extra[-1]}" in bad.stderr, extra
@@ -120,9 +132,13 @@ def test_study_quick_draws_both_figures(tmp_path):
     monitor = tmp_path / "a folder" / "monitor.txt"
     monitor.parent.mkdir()
     out = fsi_cli("study", "collagen", "--quick", "-o", str(tmp_path), "--set", "fluid.n=32",
-                  "-solid_snes_monitor", f"ascii:{monitor}")
+                  "-solid_snes_monitor", f"ascii:{monitor}", "-solid_snes_monitr")
     assert out.returncode == 0, out.stdout + out.stderr
     assert "SNES Function norm" in monitor.read_text()
+    # An option no case read is said once (from the first case's log), the valid ones not at all.
+    said = [ln for ln in out.stdout.splitlines() if "PETSc did not use" in ln]
+    assert len(said) == 1 and said[0].endswith("PETSc did not use -solid_snes_monitr (misspelt, or for a solver "
+                                               "type not in use)"), out.stdout
     assert "E/E0 0.28ms" in out.stdout and "V (1.00 M)" in out.stdout
     # 0.3 ms holds under two oscillation periods: the table says so instead of printing nan.
     assert "nan" not in out.stdout and "under two periods" in out.stdout, out.stdout

@@ -936,8 +936,9 @@ def _insert_command_line_options(prefix):
     imports PETSc; this makes ``-solid_snes_monitor`` work regardless.
     """
     opts = PETSc.Options()
+    have = opts.getAll()  # not hasName: that marks an option used (petsc_options.unused)
     for key, value in petsc_options.split(sys.argv[1:], prefix)[0]:
-        if not opts.hasName(key):
+        if key not in have:
             opts.setValue(key, "" if value is None else value)
 
 

@@ -16,6 +16,7 @@ import tomllib
 from pathlib import Path
 
 from fsi import config as cfg
+from fsi import petsc_options
 from fsi.errors import ConfigError
 from fsi.io import make_folder
 
@@ -39,6 +40,15 @@ def _last_line(path: Path) -> str:
         return lines[-1] if lines else ""
     except OSError:
         return ""
+
+
+def _unused_options_line(path: Path) -> str:
+    """A case's log line saying which of its PETSc options went unread (fsi.runner), if any."""
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError:
+        return ""
+    return next((ln.split(" ", 1)[-1] for ln in lines if petsc_options.UNUSED in ln), "")
 
 
 def run_cases(cases: list[cfg.Case], outdir, jobs: int = 2, poll: float = 2.0, echo=print,
@@ -70,7 +80,7 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     running: dict[str, tuple[subprocess.Popen, object]] = {}
     failed: dict[str, str] = {}
     env = dict(os.environ, OMP_NUM_THREADS="1")  # the cases run side by side
-    last_echo = 0.0
+    last_echo, said_unused = 0.0, ""
     while pending or running:
         while pending and len(running) < jobs:
             name, case = pending.pop(0)
@@ -92,6 +102,10 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
                     echo(f"case {name} FAILED (exit {p.returncode}): {failed[name]}")
                 else:
                     echo(f"case {name} done")
+                if not said_unused:  # the cases share their PETSc options: said once
+                    said_unused = _unused_options_line(out / name / "run.log")
+                    if said_unused:
+                        echo(said_unused)
         if running and time.monotonic() - last_echo > 10 * poll:
             last_echo = time.monotonic()
             for name in running:
