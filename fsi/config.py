@@ -25,6 +25,12 @@ MATERIALS = ("neo-hookean", "saint-venant-kirchhoff", "mooney-rivlin")
 INITIAL_STATES = ("seed", "ellipse", "uniform", "none")
 
 
+def is_material_file(name) -> bool:
+    """Whether solid.material ``name`` names a user's own material, ``"path/file.py:attribute"``."""
+    path, colon, attr = str(name).rpartition(":")
+    return bool(colon) and path.endswith(".py") and attr.isidentifier()
+
+
 def _fail(section, key, value, allowed):
     name = f"{section}.{key}" if section else key  # the case's top-level keys have no section
     raise ConfigError(f"{name} = {value!r} is invalid: {allowed}")
@@ -158,7 +164,11 @@ class SolidConfig(_Section):
                "an existing file is required (a relative path is from the current folder)")
         _check(len(self.centre) in (2, 3), s, "centre", self.centre, "2 or 3 coordinates are required")
         _check(self.radius > 0, s, "radius", self.radius, "a positive radius (cm) is required")
-        _check(self.material in MATERIALS, s, "material", self.material, f"one of {MATERIALS} is allowed")
+        _check(self.material in MATERIALS or is_material_file(self.material), s, "material", self.material,
+               f"one of {MATERIALS}, or your own as 'file.py:name' (a function psi(F) or a Material there)")
+        _check(not is_material_file(self.material) or os.path.isfile(self.material.rpartition(":")[0]), s,
+               "material", self.material, "an existing .py file is required (a relative path is from the current "
+               "folder)")
         _check(self.E > 0, s, "E", self.E, "a positive Young's modulus (dyn/cm^2) is required")
         _check(-1 < self.nu < 0.5, s, "nu", self.nu, "Poisson's ratio must lie in (-1, 0.5)")
         _check(self.degree in (1, 2), s, "degree", self.degree, "1 or 2 is allowed")

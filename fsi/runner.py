@@ -289,6 +289,13 @@ class Run:
 
         _check_material(case, material)
         self.case, self.out, self.material = case, Path(outdir), material
+        # The case file's own material (solid.material = "file.py:name") is loaded now: its
+        # errors come before any output.
+        so = case.solid
+        if material is None and so.kind == "fe" and cfg.is_material_file(so.material):
+            from fsi.solid import make_material
+
+            material = make_material(so.material, E=so.E, nu=so.nu)
         self.comm = comm or MPI.COMM_WORLD
         self.rank = self.comm.rank
         fl = case.fluid

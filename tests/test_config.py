@@ -112,6 +112,18 @@ def test_config_materials_are_the_solids():
     assert set(cfg.MATERIALS) <= set(MATERIALS)
 
 
+def test_a_materials_file_is_checked(tmp_path):
+    """solid.material takes 'file.py:name' for a user's own; the file must exist, the name be an
+    identifier; anything else names the built-ins."""
+    (tmp_path / "mine.py").write_text("")
+    assert cfg.case_from_dict({"solid": {"material": f"{tmp_path}/mine.py:gent"}}).solid.material.endswith(":gent")
+    with pytest.raises(ConfigError, match=r"^solid.material = '.*nothere.py:gent' is invalid: an existing .py file"):
+        cfg.case_from_dict({"solid": {"material": f"{tmp_path}/nothere.py:gent"}})
+    for bad in (f"{tmp_path}/mine.py:", f"{tmp_path}/mine.py:1x", f"{tmp_path}/mine.txt:gent", "gent"):
+        with pytest.raises(ConfigError, match=r"is invalid: one of \('neo-hookean'.*or your own as 'file.py:name'"):
+            cfg.case_from_dict({"solid": {"material": bad}})
+
+
 def test_names_and_mesh_files_are_checked_and_strings_round_trip(tmp_path):
     """A case's name names a folder (no '/', printable); a mesh file must exist; any string
     dumps to TOML that loads back equal."""

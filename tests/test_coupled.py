@@ -4,6 +4,7 @@ Short forms run in CI; the long forms (the seed's full resolution and time) are 
 and run by `make test-full`.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -173,6 +174,44 @@ def test_a_users_material_runs_coupled(tmp_path):
     assert run_case(longer, tmp_path / "mine", resume=True, material=again)["steps"] > len(b["t"]) - 1
     with pytest.raises(ConfigError, match="an fsi.solid Material is required"):
         run_case(case, tmp_path / "x", material="neo-hookean")
+
+
+def test_a_materials_file_runs_coupled(tmp_path):
+    """solid.material = "file.py:name" (what fsi run and fsi study take): a Material there, a
+    Material subclass (made with the case's E and nu) and a function psi(F) each run the built-in
+    Neo-Hookean's series; a changed file is refused on resume; a file that cannot give a material
+    is one ConfigError naming solid.material, before any output."""
+    from fsi.errors import ConfigError, FsiError
+
+    case = collagen_case(n=32, t_end=3e-5)
+    E, nu = case.solid.E, case.solid.nu
+    mine = tmp_path / "mine.py"
+    source = (f"from fsi.solid import NeoHookean\n"
+              f"class Mine(NeoHookean):\n    name = 'mine'\n"
+              f"made = NeoHookean(E={E!r}, nu={nu!r})\n"
+              f"def psi(F):\n    return made.psi(F)\n")
+    mine.write_text(source)
+    run_case(case, tmp_path / "builtin")
+    a = read_series(tmp_path / "builtin" / "series.csv")
+    for attr in ("Mine", "made", "psi"):
+        other = dataclasses.replace(case, solid=dataclasses.replace(case.solid, material=f"{mine}:{attr}"))
+        run_case(other, tmp_path / attr)
+        b = read_series(tmp_path / attr / "series.csv")
+        if attr == "psi":  # its modulus (the tolerances' scale) is probed from psi: equal to round-off
+            assert all(np.allclose(a[k], b[k], rtol=1e-7, atol=0, equal_nan=True) for k in a if k != "wall_seconds")
+        else:
+            assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a), attr
+    mine.write_text(source.replace(f"E={E!r}", f"E={2 * E!r}"))
+    with pytest.raises(FsiError, match="written with another material"):
+        run_case(other, tmp_path / "psi", resume=True)
+    (tmp_path / "raises.py").write_text("import math\nmath.sqrt(-1)\n")
+    for material, message in ((f"{mine}:nope", f"{mine} has no function psi\\(F\\) or Material named 'nope' "
+                                                r"\(it has Mine, NeoHookean, psi\)"),
+                              (f"{tmp_path / 'raises.py'}:psi", "running .*raises.py failed: ValueError: math domain")):
+        bad = dataclasses.replace(case, solid=dataclasses.replace(case.solid, material=material))
+        with pytest.raises(ConfigError, match=f"solid.material = '{material}': {message}"):
+            run_case(bad, tmp_path / "bad")
+        assert not (tmp_path / "bad").exists()
 
 
 @pytest.mark.parametrize("scheme, kernel", [("collocated", "peskin4"), ("staggered", "cbs43")])
