@@ -39,6 +39,7 @@ def cmd_run(args):
     from fsi.runner import Interrupted
 
     case = cfg.load_case(args.case, args.set)
+    _keep_users_case_file(Path(args.case), Path(args.resume or args.output))
     try:
         summary = run_case(case, args.resume or args.output, resume=bool(args.resume))
     except Interrupted as e:  # collective: every rank stopped after the same step
@@ -47,6 +48,19 @@ def cmd_run(args):
         return e.status
     logging.getLogger("fsi").info("summary: %s", summary)
     return 0
+
+
+def _keep_users_case_file(path: Path, out: Path):
+    """Refuse to run when the case file is the run's own record, out/case.toml, but not one fsi
+    wrote (the record would overwrite it: the user's comments and layout lost). A record as fsi
+    wrote it, the way to resume, may be rewritten."""
+    from fsi import config as cfg
+    from fsi.errors import ConfigError
+
+    record = out / "case.toml"
+    if record.exists() and path.resolve() == record.resolve() and path.read_text() != cfg.dumps(cfg.load_case(path)):
+        raise ConfigError(f"{path} is the file the run writes its case record to (-o {out}), and fsi did not "
+                          f"write it: it would be overwritten, your comments with it; give another -o folder")
 
 
 def _one_process(command):
