@@ -212,8 +212,8 @@ def test_newton_quadratic():
 
 @pytest.mark.parametrize("reuse", [False, True])
 def test_predictor_extrapolates_smooth_paths(reuse):
-    """Along an evenly stepped smooth boundary path the predictor extrapolates the last four
-    solutions (order 3): Newton's first residual shrinks like the step to the power >= 3.5 (4 in
+    """Along an evenly stepped smooth boundary path the predictor extrapolates the last five
+    solutions (order 4): Newton's first residual shrinks like the step to the power >= 4.5 (5 in
     theory), against 2 (here 2.4) for the tangent step alone (the same solve from the same
     state with the memory dropped), and the answers agree to tolerance."""
     m = disk_mesh(spacing=0.05, comm=MPI.COMM_WORLD)
@@ -227,17 +227,17 @@ def test_predictor_extrapolates_smooth_paths(reuse):
     steps, extrapolated, tangent = [0.08, 0.04, 0.02], [], []
     for ds in steps:
         solid.set_state(np.zeros_like(solid.u.x.array))
-        for k in range(1, 5):
+        for k in range(1, 6):
             solid.solve(u_b(1 + ds * k))
         u = solid.u.x.array.copy()
-        R3 = solid.solve(u_b(1 + 5 * ds))
+        R3 = solid.solve(u_b(1 + 6 * ds))
         extrapolated.append(solid.residual_norms[0])
         solid.set_state(u)  # the displacement alone: the memory of past solves dropped
-        R0 = solid.solve(u_b(1 + 5 * ds))
+        R0 = solid.solve(u_b(1 + 6 * ds))
         tangent.append(solid.residual_norms[0])
         assert np.abs(R3 - R0).max() <= 1e-8 * np.abs(R0).max()
     rate = lambda r: np.polyfit(np.log(steps), np.log(r), 1)[0]  # noqa: E731
-    assert rate(extrapolated) >= 3.5 and rate(tangent) <= 2.6, (extrapolated, tangent)
+    assert rate(extrapolated) >= 4.5 and rate(tangent) <= 2.6, (extrapolated, tangent)
     assert extrapolated[-1] <= 0.01 * tangent[-1], (extrapolated, tangent)
 
 

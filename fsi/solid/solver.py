@@ -11,9 +11,10 @@ residuals they converged to) extrapolated, polynomially in the solve index, to t
 boundary values, at the order whose extrapolated boundary lands nearest the prescribed
 one (order 0, the last solution itself, when the boundary moves unevenly); then one
 tangent step carries what is left of the boundary increment and of the residual into
-the interior (the lifting). In a time loop the boundary moves smoothly and order 3 wins:
-its predictor leaves Newton ~30x less residual than the tangent step alone. SNES then
-iterates from there.
+the interior (the lifting). In a time loop the boundary moves smoothly and order 4 wins:
+its predictor leaves Newton 24x less residual than the tangent step alone (order 3: 9x;
+collagen case I, n = 128, steps 300-400, where the boundary's 5th differences already grow:
+noise, so no higher order). SNES then iterates from there.
 In SNES the boundary rows are k (x - g) with k I in the Jacobian (k a stiffness
 scale, so they weigh like forces in the residual norm). The reaction is read off
 the residual evaluation that tests convergence: no extra assembly.
@@ -628,7 +629,7 @@ class QuasiStaticSolid:
         self._solve_path(mid, b1, depth + 1)
 
     # Extrapolation from the last k + 1 solutions (newest first) to the next, order k.
-    _EXTRAPOLATE = ((1.0,), (2.0, -1.0), (3.0, -3.0, 1.0), (4.0, -6.0, 4.0, -1.0))
+    _EXTRAPOLATE = ((1.0,), (2.0, -1.0), (3.0, -3.0, 1.0), (4.0, -6.0, 4.0, -1.0), (5.0, -10.0, 10.0, -5.0, 1.0))
 
     def _predict(self, u_b):
         """x <- the predictor (module docstring) for boundary values u_b."""
@@ -646,7 +647,7 @@ class QuasiStaticSolid:
             arr[:] = sum(c * p[1] for c, p in zip(coef, past))
             x.stateIncrease()
             # The residual there, to first order: the same combination of the residuals the
-            # solves converged to (which the combination amplifies, up to 8x at order 3).
+            # solves converged to (which the combination amplifies, in norm up to 16x at order 4).
             residual = sum(c * p[2] for c, p in zip(coef, past))
         else:
             if self._cached_b is None:
