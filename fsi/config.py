@@ -18,17 +18,12 @@ from dataclasses import dataclass, field, fields
 
 from fsi.errors import ConfigError
 from fsi.ib import KERNELS as _KERNEL_REGISTRY
+from fsi.user_code import is_reference
 
 KERNELS = tuple(_KERNEL_REGISTRY)
 SCHEMES = ("collocated", "staggered")
 MATERIALS = ("neo-hookean", "saint-venant-kirchhoff", "mooney-rivlin")
 INITIAL_STATES = ("seed", "ellipse", "uniform", "none")
-
-
-def is_material_file(name) -> bool:
-    """Whether solid.material ``name`` names a user's own material, ``"path/file.py:attribute"``."""
-    path, colon, attr = str(name).rpartition(":")
-    return bool(colon) and path.endswith(".py") and attr.isidentifier()
 
 
 def _fail(section, key, value, allowed):
@@ -164,11 +159,8 @@ class SolidConfig(_Section):
                "an existing file is required (a relative path is from the current folder)")
         _check(len(self.centre) in (2, 3), s, "centre", self.centre, "2 or 3 coordinates are required")
         _check(self.radius > 0, s, "radius", self.radius, "a positive radius (cm) is required")
-        _check(self.material in MATERIALS or is_material_file(self.material), s, "material", self.material,
+        _check(self.material in MATERIALS or is_reference(self.material), s, "material", self.material,
                f"one of {MATERIALS}, or your own as 'file.py:name' (a function psi(F) or a Material there)")
-        _check(not is_material_file(self.material) or os.path.isfile(self.material.rpartition(":")[0]), s,
-               "material", self.material, "an existing .py file is required (a relative path is from the current "
-               "folder)")
         _check(self.E > 0, s, "E", self.E, "a positive Young's modulus (dyn/cm^2) is required")
         _check(-1 < self.nu < 0.5, s, "nu", self.nu, "Poisson's ratio must lie in (-1, 0.5)")
         _check(self.degree in (1, 2), s, "degree", self.degree, "1 or 2 is allowed")
@@ -176,7 +168,12 @@ class SolidConfig(_Section):
                "the marker spacing (in grid spacings h) must lie in (0, 1]: coarser markers let fluid through")
         _check(self.interior_spacing == 0 or self.interior_spacing >= self.spacing, s, "interior_spacing",
                self.interior_spacing, "0 (uniform mesh) or at least the boundary spacing is required")
-        _check(self.initial in INITIAL_STATES, s, "initial", self.initial, f"one of {INITIAL_STATES} is allowed")
+        _check(self.initial in INITIAL_STATES or is_reference(self.initial), s, "initial", self.initial,
+               f"one of {INITIAL_STATES}, or your own as 'file.py:name' (a function u(X) there)")
+        for key in ("material", "initial"):
+            value = getattr(self, key)
+            _check(not is_reference(value) or os.path.isfile(value.rpartition(":")[0]), s, key, value,
+                   "an existing .py file is required (a relative path is from the current folder)")
         _check(0 <= self.compression < 1, s, "compression", self.compression, "a value in [0, 1) is required")
         _check(0 < self.newton_rtol < 1, s, "newton_rtol", self.newton_rtol,
                "a tolerance in (0, 1): Newton stops when the interior residual is below it times the reaction")

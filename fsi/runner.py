@@ -29,6 +29,7 @@ from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import (PVDCollection, SeriesWriter, make_folder, oscillation_period, read_series, save_snapshot,
                     write_vti)
 from fsi.structures import FESolid, SpringMembrane, enclosed_area, enclosed_volume, initial_displacement
+from fsi.user_code import is_reference
 
 log = logging.getLogger("fsi")
 
@@ -201,9 +202,24 @@ def _check_material(case: cfg.Case, material):
                           f"(a membrane has its solid.stiffness)")
 
 
-def build_structure(case: cfg.Case, comm=None, material=None):
+def initial_state(case: cfg.Case):
+    """solid.initial: a built-in's name, or the user's function u(X) it names ("file.py:name")."""
+    from fsi import user_code
+
+    kind = case.solid.initial
+    if not is_reference(kind):
+        return kind
+    where = f"solid.initial = {kind!r}"
+    fn = user_code.load(kind, where)
+    if not callable(fn) or isinstance(fn, type):
+        raise ConfigError(f"{where}: {kind.rpartition(':')[2]} is {type(fn).__name__}, not a function u(X)")
+    return fn
+
+
+def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
     """The structure and its initial marker positions; ``material`` (an fsi.solid Material, e.g.
-    a user's own energy) replaces the case's solid.material (and its E, nu) in the FE solid."""
+    a user's own energy) replaces the case's solid.material (and its E, nu) in the FE solid;
+    ``initial`` (:func:`initial_state`'s, loaded once) the case's solid.initial."""
     _check_material(case, material)
     so, fl = case.solid, case.fluid
     if so.kind == "membrane":
@@ -231,7 +247,8 @@ def build_structure(case: cfg.Case, comm=None, material=None):
                                 rtol=so.newton_rtol)
     structure = FESolid(solid)
     X_ref = structure.reference_positions
-    return structure, X_ref + initial_displacement(X_ref, so.initial, so.centre, so.radius, so.compression)
+    kind = initial if initial is not None else initial_state(case)
+    return structure, X_ref + initial_displacement(X_ref, kind, so.centre, so.radius, so.compression)
 
 
 def shape_mode(X, centre) -> float:
@@ -289,13 +306,14 @@ class Run:
 
         _check_material(case, material)
         self.case, self.out, self.material = case, Path(outdir), material
-        # The case file's own material (solid.material = "file.py:name") is loaded now: its
+        # The case file's own material and initial state ("file.py:name") are loaded now: their
         # errors come before any output.
         so = case.solid
-        if material is None and so.kind == "fe" and cfg.is_material_file(so.material):
+        if material is None and so.kind == "fe" and is_reference(so.material):
             from fsi.solid import make_material
 
             material = make_material(so.material, E=so.E, nu=so.nu)
+        self._initial = initial_state(case) if so.kind == "fe" else None
         self.comm = comm or MPI.COMM_WORLD
         self.rank = self.comm.rank
         fl = case.fluid
@@ -324,7 +342,7 @@ class Run:
         else:
             self.ns = NavierStokes(self.grid, fl.density, fl.viscosity, scheme=fl.scheme, threads=fl.threads)
         self.distributed = self.comm.size > 1
-        self.structure, X0 = build_structure(case, self.comm, material)
+        self.structure, X0 = build_structure(case, self.comm, material, self._initial)
         fe = isinstance(self.structure, FESolid)
         self.fingerprint = self.structure.solid.material_fingerprint if fe else np.zeros(0)
         if resume:

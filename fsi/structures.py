@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from fsi.errors import ConfigError
+
 
 class SpringMembrane:
     """A closed curve of M markers joined by zero-rest-length springs (Peskin's membrane).
@@ -104,9 +106,12 @@ def initial_displacement(X: np.ndarray, kind: str, centre, radius: float, compre
     ``seed``: u = (0, lambda (X2 - c2)) with lambda = -compression where |X2 - c2|/r >= 1/sqrt 2
     and 0 elsewhere (the seed's definition: a jump at four points). ``ellipse``: lambda
     everywhere (an ellipse of semi-axes r, (1 - compression) r). ``uniform``: u = -compression
-    (X - c), an exact steady state of the coupled problem. ``none``: zero.
+    (X - c), an exact steady state of the coupled problem. ``none``: zero. A function u(X) (a
+    user's own, solid.initial = "file.py:name"): its value at X, checked.
     """
     X = np.asarray(X, dtype=float)
+    if callable(kind):
+        return _users_displacement(X, kind)
     c = np.asarray(centre, dtype=float)
     u = np.zeros_like(X)
     if kind == "none":
@@ -122,6 +127,19 @@ def initial_displacement(X: np.ndarray, kind: str, centre, radius: float, compre
         u[band, 1] = -compression * y[band]
     else:
         raise ValueError(f"initial = {kind!r}: one of seed, ellipse, uniform, none")
+    return u
+
+
+def _users_displacement(X, fn):
+    where = f"solid.initial: {getattr(fn, '__name__', fn)}(X)"
+    try:
+        u = np.array(fn(X.copy()), dtype=float)
+    except Exception as e:  # the user's own code: whatever it raised, said in one line
+        raise ConfigError(f"{where} failed: {type(e).__name__}: {e}") from None
+    if u.shape != X.shape or not np.all(np.isfinite(u)):
+        raise ConfigError(f"{where} must return finite displacements shaped as X, the {X.shape[0]} reference "
+                          f"boundary points {X.shape}; got shape {u.shape}"
+                          + ("" if u.shape != X.shape else " with non-finite values"))
     return u
 
 

@@ -112,9 +112,9 @@ def test_config_materials_are_the_solids():
     assert set(cfg.MATERIALS) <= set(MATERIALS)
 
 
-def test_a_materials_file_is_checked(tmp_path):
-    """solid.material takes 'file.py:name' for a user's own; the file must exist, the name be an
-    identifier; anything else names the built-ins."""
+def test_a_users_files_are_checked(tmp_path):
+    """solid.material and solid.initial take 'file.py:name' for a user's own; the file must exist,
+    the name be an identifier; anything else names the built-ins."""
     (tmp_path / "mine.py").write_text("")
     assert cfg.case_from_dict({"solid": {"material": f"{tmp_path}/mine.py:gent"}}).solid.material.endswith(":gent")
     with pytest.raises(ConfigError, match=r"^solid.material = '.*nothere.py:gent' is invalid: an existing .py file"):
@@ -122,6 +122,12 @@ def test_a_materials_file_is_checked(tmp_path):
     for bad in (f"{tmp_path}/mine.py:", f"{tmp_path}/mine.py:1x", f"{tmp_path}/mine.txt:gent", "gent"):
         with pytest.raises(ConfigError, match=r"is invalid: one of \('neo-hookean'.*or your own as 'file.py:name'"):
             cfg.case_from_dict({"solid": {"material": bad}})
+        with pytest.raises(ConfigError, match=r"^solid.initial = .* is invalid: one of \('seed'.*or your own as "
+                                              r"'file.py:name' \(a function u\(X\) there\)"):
+            cfg.case_from_dict({"solid": {"initial": bad}})
+    assert cfg.case_from_dict({"solid": {"initial": f"{tmp_path}/mine.py:u"}}).solid.initial.endswith(":u")
+    with pytest.raises(ConfigError, match=r"^solid.initial = '.*nothere.py:u' is invalid: an existing .py file"):
+        cfg.case_from_dict({"solid": {"initial": f"{tmp_path}/nothere.py:u"}})
 
 
 def test_names_and_mesh_files_are_checked_and_strings_round_trip(tmp_path):

@@ -205,13 +205,44 @@ def test_a_materials_file_runs_coupled(tmp_path):
     with pytest.raises(FsiError, match="written with another material"):
         run_case(other, tmp_path / "psi", resume=True)
     (tmp_path / "raises.py").write_text("import math\nmath.sqrt(-1)\n")
-    for material, message in ((f"{mine}:nope", f"{mine} has no function psi\\(F\\) or Material named 'nope' "
+    for material, message in ((f"{mine}:nope", f"{mine} has no 'nope' "
                                                 r"\(it has Mine, NeoHookean, psi\)"),
                               (f"{tmp_path / 'raises.py'}:psi", "running .*raises.py failed: ValueError: math domain")):
         bad = dataclasses.replace(case, solid=dataclasses.replace(case.solid, material=material))
         with pytest.raises(ConfigError, match=f"solid.material = '{material}': {message}"):
             run_case(bad, tmp_path / "bad")
         assert not (tmp_path / "bad").exists()
+
+
+def test_a_users_initial_state_runs_coupled(tmp_path):
+    """solid.initial = "file.py:name", a function u(X) of the reference boundary points: the
+    ellipse variant written as one runs the built-in's series bitwise; a function that raises,
+    returns the wrong shape or NaN, or is not a function is one ConfigError naming solid.initial."""
+    from fsi.errors import ConfigError
+
+    case = collagen_case(n=32, t_end=3e-5, initial="ellipse")
+    assert case.solid.centre[1] == 0.5 and case.solid.compression == 0.1
+    mine = tmp_path / "mine.py"
+    mine.write_text("import numpy as np\n"
+                    "def squeeze(X):\n    u = np.zeros_like(X)\n    u[:, 1] = -0.1 * (X[:, 1] - 0.5)\n    return u\n"
+                    "def column(X):\n    return X[:, :1]\n"
+                    "def nan(X):\n    return X * np.nan\n"
+                    "def fails(X):\n    return 1 / 0\n"
+                    "number = 3\n")
+    run_case(case, tmp_path / "builtin")
+    with_file = lambda name: dataclasses.replace(  # noqa: E731
+        case, solid=dataclasses.replace(case.solid, initial=f"{mine}:{name}"))
+    run_case(with_file("squeeze"), tmp_path / "mine")
+    a, b = (read_series(tmp_path / d / "series.csv") for d in ("builtin", "mine"))
+    assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a if k != "wall_seconds")
+    for name, message in (("column", r"column\(X\) must return finite displacements shaped as X, the \d+ "
+                                     r"reference boundary points \(\d+, 2\); got shape \(\d+, 1\)$"),
+                          ("nan", r"nan\(X\) must return .* with non-finite values$"),
+                          ("fails", r"fails\(X\) failed: ZeroDivisionError: division by zero$"),
+                          ("number", r"= '.*mine.py:number': number is int, not a function u\(X\)$"),
+                          ("nope", r"= '.*mine.py:nope': .*mine.py has no 'nope' \(it has column, fails, nan, squeeze\)$")):
+        with pytest.raises(ConfigError, match=r"^solid.initial.*" + message):
+            run_case(with_file(name), tmp_path / name)
 
 
 @pytest.mark.parametrize("scheme, kernel", [("collocated", "peskin4"), ("staggered", "cbs43")])

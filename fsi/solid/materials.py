@@ -197,44 +197,32 @@ MATERIALS = {cls.name: cls for cls in
 
 
 def _material_from_file(spec, params):
-    """The material ``attribute`` of the Python file in ``spec`` ("file.py:attribute"): a
-    Material as it is, a Material subclass made with ``params`` (E, nu), a function psi(F)
-    wrapped in a Material named after it."""
-    import importlib.util
+    """The material named by ``spec`` ("file.py:name"): a Material as it is, a Material subclass
+    made with ``params`` (E, nu), a function psi(F) wrapped in a Material named after it."""
+    from fsi import user_code
 
-    path, _, attr = str(spec).rpartition(":")
     where = f"solid.material = {spec!r}"
-    try:
-        loader = importlib.util.spec_from_file_location(f"fsi_user_material_{attr}", path)
-        module = importlib.util.module_from_spec(loader)
-        loader.loader.exec_module(module)
-    except OSError as e:
-        raise ConfigError(f"{where}: cannot read {path}: {e.strerror or e}") from None
-    except Exception as e:  # the user's own code: whatever it raised, said in one line
-        raise ConfigError(f"{where}: running {path} failed: {type(e).__name__}: {e}") from None
-    obj = getattr(module, attr, None)
+    obj, name = user_code.load(spec, where), spec.rpartition(":")[2]
     if isinstance(obj, Material):
         return obj
     if isinstance(obj, type) and issubclass(obj, Material):
         try:
             return obj(**params)
         except TypeError as e:
-            raise ConfigError(f"{where}: {attr}(**{params}) failed: {e} (a Material subclass is made with "
+            raise ConfigError(f"{where}: {name}(**{params}) failed: {e} (a Material subclass is made with "
                               f"the case's solid.E and solid.nu)") from None
     if callable(obj) and not isinstance(obj, type):
-        return Material(psi=obj, name=attr)
-    found = sorted(k for k, v in vars(module).items() if not k.startswith("_") and callable(v))
-    raise ConfigError(f"{where}: {path} has no function psi(F) or Material named {attr!r}"
-                      + (f" (it has {', '.join(found)})" if found else ""))
+        return Material(psi=obj, name=name)
+    raise ConfigError(f"{where}: {name} is {type(obj).__name__}, not a function psi(F) or a Material")
 
 
 def make_material(name, **params):
     """A material by name (as in a case file): ``make_material("neo-hookean", E=.., nu=..)``;
     or a user's own, ``"path/file.py:attribute"`` (a function psi(F), a Material, or a Material
     subclass, made with ``params``)."""
-    from fsi.config import is_material_file
+    from fsi.user_code import is_reference
 
-    if is_material_file(name):
+    if is_reference(name):
         return _material_from_file(name, params)
     key = str(name).strip().lower().replace("_", "-").replace(" ", "-")
     if key not in MATERIALS:
