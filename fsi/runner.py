@@ -191,6 +191,22 @@ def time_step(case: cfg.Case) -> float:
     return dt
 
 
+def _warn_odd_choices(case: cfg.Case) -> None:
+    """Warn (on rank 0's log) about choices that run but are likely not what was meant."""
+    from fsi.ib import KERNELS
+
+    fl, so = case.fluid, case.solid
+    cores = len(os.sched_getaffinity(0))
+    if fl.threads > cores:
+        log.warning("%s: fluid.threads = %d is more than the %d cores this process may use: FFTW's threads "
+                    "share them, which is slower, not faster", case.name, fl.threads, cores)
+    width = KERNELS[case.ib.kernel].width * fl.h
+    if so.kind == "fe" and so.shape != "mesh" and 2 * so.radius < width:
+        log.warning("%s: the solid's diameter 2 solid.radius = %g cm is below the kernel's width (%d h = %g cm): "
+                    "the fluid sees it smeared over the kernel; refine fluid.n", case.name, 2 * so.radius,
+                    KERNELS[case.ib.kernel].width, width)
+
+
 def _check_material(case: cfg.Case, material):
     from fsi.solid import Material
 
@@ -319,6 +335,8 @@ class Run:
         fl = case.fluid
         self.dt = time_step(case)
         _check_memory(case, self.comm)
+        if self.rank == 0:
+            _warn_odd_choices(case)
         self.n_steps = self.steps_to_end = int(math.ceil(case.time.t_end / self.dt - 1e-9))
         if case.time.max_steps:
             self.n_steps = min(self.n_steps, case.time.max_steps)

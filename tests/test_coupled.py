@@ -214,6 +214,26 @@ def test_a_materials_file_runs_coupled(tmp_path):
         assert not (tmp_path / "bad").exists()
 
 
+def test_odd_choices_are_warned_about(tmp_path, caplog):
+    """More FFTW threads than cores, and a body narrower than the kernel: they run, with a warning."""
+    import logging
+    import os
+
+    cores = len(os.sched_getaffinity(0))
+    fine = collagen_case(n=32, t_end=3e-5)
+    odd = cfg.case_from_dict({**cfg.case_to_dict(fine), "fluid": {**cfg.case_to_dict(fine)["fluid"],
+                                                                  "threads": cores + 1},
+                              "solid": {**cfg.case_to_dict(fine)["solid"], "radius": 0.06, "spacing": 1.0}})
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        run_case(fine, tmp_path / "fine")
+        assert not [r for r in caplog.records if "cores" in r.message or "kernel's width" in r.message]
+        run_case(odd, tmp_path / "odd")
+    said = [r.message for r in caplog.records]
+    assert any(f"fluid.threads = {cores + 1} is more than the {cores} cores" in m for m in said), said
+    assert any("diameter 2 solid.radius = 0.12 cm is below the kernel's width (4 h = 0.125 cm)" in m
+               for m in said), said
+
+
 def test_a_users_initial_state_runs_coupled(tmp_path):
     """solid.initial = "file.py:name", a function u(X) of the reference boundary points: the
     ellipse variant written as one runs the built-in's series bitwise; a function that raises,
