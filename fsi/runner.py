@@ -350,7 +350,7 @@ class Run:
         # until the set-up has succeeded: a refused run leaves the earlier one's output whole.
         resumed = self._resumable() if resume else None
         self._on_rank0(lambda: make_folder(outdir))
-        self.wall0 = time.perf_counter()
+        self.wall0, self.wall_before = time.perf_counter(), 0.0
         self.grid = PeriodicGrid(fl.n, fl.length, fl.dim)
         if self.comm.size > 1:  # the fluid grid in slabs over the ranks (P = 1: today's serial stepper)
             from fsi.fluid.distributed import DistributedNavierStokes
@@ -462,6 +462,7 @@ class Run:
         self.snap_times = list(st["snapshot_times"][: self.snapshots])
         # The requests not taken yet (a checkpoint of an older fsi: those after the last midpoint).
         self.snapped_until = float(st.get("snapped_until", s.t - 0.5 * self.dt))
+        self.wall_before = float(st.get("wall_seconds", 0.0))  # older checkpoints: this part only
         self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > self.snapped_until)
         log.info("%s: resumed at step %d, t = %.6e s", self.case.name, s.step_index, s.t)
         if s.step_index >= self.n_steps:
@@ -488,8 +489,8 @@ class Run:
         shapes = {"v": self.grid.vector_shape, "X": self.solver.X.shape}
         bad = [f"{k} has shape {np.shape(st[k])}, this run {shape}" for k, shape in shapes.items()
                if np.shape(st[k]) != shape]
-        bad += [f"{k} is not finite" for k in ("v", "X", "t", "dissipated", "E0")
-                if not np.all(np.isfinite(np.asarray(st[k], dtype=float)))]
+        bad += [f"{k} is not finite" for k in ("v", "X", "t", "dissipated", "E0", "wall_seconds")
+                if k in st and not np.all(np.isfinite(np.asarray(st[k], dtype=float)))]
         if not bad:
             bad += [f"{k} = {st[k]} is not a count" for k in ("step", "rows", "snapshots")
                     if not (np.ndim(st[k]) == 0 and float(st[k]).is_integer() and st[k] >= 0)]
@@ -506,8 +507,12 @@ class Run:
                          dissipated=self.dissipated, rows=self.rows, snapshots=self.snapshots, E0=self.E0,
                          A0=self.A0, snapshot_times=np.array(self.snap_times, dtype=float),
                          snapped_until=self.snapped_until, material=self.fingerprint,
-                         case=_physics(self.case, self.material))
+                         case=_physics(self.case, self.material), wall_seconds=self._wall())
         self.checkpointed = s.step_index  # on file now (rank 0 wrote it or raised)
+
+    def _wall(self) -> float:
+        """The run's wall time so far, a resumed run's earlier parts included."""
+        return self.wall_before + time.perf_counter() - self.wall0
 
     # -- output ------------------------------------------------------------------------
     def _global(self, x):
@@ -703,7 +708,7 @@ class Run:
                 "ratio_028ms": float(np.interp(0.28e-3, t, r)) if t[-1] >= 0.28e-3 else math.nan,
                 "ratio_end": float(r[-1]),
                 "area_drift_end": float(d["area_drift"][-1]),  # at the last row's time, as ratio_end
-                "wall_seconds": time.perf_counter() - self.wall0,
+                "wall_seconds": self._wall(),
             }
             (self.out / "summary.toml").write_text("".join(f"{k} = {cfg._toml_value(v)}\n" for k, v in summary.items()))
         return self.comm.bcast(summary, root=0)

@@ -198,7 +198,7 @@ def test_a_materials_file_runs_coupled(tmp_path):
         run_case(other, tmp_path / attr)
         b = read_series(tmp_path / attr / "series.csv")
         if attr == "psi":  # its modulus (the tolerances' scale) is probed from psi: equal to round-off
-            assert all(np.allclose(a[k], b[k], rtol=1e-7, atol=0, equal_nan=True) for k in a if k != "wall_seconds")
+            assert all(np.allclose(a[k], b[k], rtol=1e-7, atol=0, equal_nan=True) for k in a)
         else:
             assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a), attr
     mine.write_text(source.replace(f"E={E!r}", f"E={2 * E!r}"))
@@ -254,7 +254,7 @@ def test_a_users_initial_state_runs_coupled(tmp_path):
         case, solid=dataclasses.replace(case.solid, initial=f"{mine}:{name}"))
     run_case(with_file("squeeze"), tmp_path / "mine")
     a, b = (read_series(tmp_path / d / "series.csv") for d in ("builtin", "mine"))
-    assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a if k != "wall_seconds")
+    assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
     for name, message in (("column", r"column\(X\) must return finite displacements shaped as X, the \d+ "
                                      r"reference boundary points \(\d+, 2\); got shape \(\d+, 1\)$"),
                           ("nan", r"nan\(X\) must return .* with non-finite values$"),

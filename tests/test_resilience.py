@@ -578,6 +578,24 @@ def test_a_run_cut_by_max_steps_resumes_to_the_same_snapshots(tmp_path, snaps):
             assert all(np.array_equal(za[k], zb[k]) for k in za.files)
 
 
+def test_a_resumed_runs_wall_time_counts_its_earlier_parts(tmp_path):
+    """summary.toml's wall_seconds is the whole run's: a resume adds the checkpoint's (here made
+    1000 s, as if the first part had been long) to its own."""
+    import time
+
+    common = ["time.dt=0.004", "time.t_end=0.04"]
+    first = run_case(membrane_case(*common, "time.max_steps=5"), tmp_path)
+    path = tmp_path / checkpoint.NAME
+    with np.load(path) as z:
+        data = {k: z[k] for k in z.files}
+    assert data["wall_seconds"] == pytest.approx(first["wall_seconds"], abs=0.5)
+    data["wall_seconds"] = np.array(1000.0)
+    np.savez(path, **data)
+    t0 = time.perf_counter()
+    whole = run_case(membrane_case(*common), tmp_path, resume=True)
+    assert 1000.0 < whole["wall_seconds"] <= 1000.0 + time.perf_counter() - t0
+
+
 def test_non_finite_forces_stop_with_step_time_and_checkpoint(tmp_path):
     # Springs so stiff that the forces themselves overflow (1e306 overflows only on the grid).
     case = membrane_case("solid.stiffness=1e308", "time.dt=1e-3", "time.t_end=0.01")
