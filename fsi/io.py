@@ -91,16 +91,39 @@ def write_vti(path, grid, point_data: dict[str, np.ndarray]):
             while len(comps) < 3:
                 comps.append(np.zeros_like(comps[0]))
             flat, ncomp = np.column_stack(comps).ravel(), 3
-        raw = flat.astype("<f8").tobytes()
-        payload = base64.b64encode(np.uint64(len(raw)).tobytes() + raw).decode("ascii")
-        parts.append(f'<DataArray type="Float64" Name="{name}" NumberOfComponents="{ncomp}" '
-                     f'format="binary">{payload}</DataArray>')
+        parts.append(_vtk_array(name, flat, ncomp))
     xml = (
         '<?xml version="1.0"?>\n<VTKFile type="ImageData" version="1.0" byte_order="LittleEndian" '
         'header_type="UInt64">\n'
         f'<ImageData WholeExtent="{extent}" Origin="0 0 0" Spacing="{h} {h} {h}">\n'
         f'<Piece Extent="{extent}"><PointData>\n' + "\n".join(parts) + "\n</PointData></Piece>\n"
         "</ImageData>\n</VTKFile>\n"
+    )
+    Path(path).write_text(xml)
+
+
+def _vtk_array(name, a, ncomp, kind="Float64", dtype="<f8"):
+    raw = np.ascontiguousarray(a, dtype=dtype).tobytes()
+    payload = base64.b64encode(np.uint64(len(raw)).tobytes() + raw).decode("ascii")
+    return f'<DataArray type="{kind}" Name="{name}" NumberOfComponents="{ncomp}" format="binary">{payload}</DataArray>'
+
+
+def write_curve(path, points: np.ndarray):
+    """A VTK UnstructuredGrid file (.vtu; ParaView and meshio read it): the closed curve of line
+    segments through ``points`` (M, dim) in their order, a membrane's markers."""
+    X = np.asarray(points, dtype=float)
+    M, dim = X.shape
+    X3 = np.column_stack([X, np.zeros((M, 3 - dim))]) if dim < 3 else X
+    ends = np.column_stack([np.arange(M), (np.arange(M) + 1) % M]).ravel()
+    xml = (
+        '<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
+        'header_type="UInt64">\n<UnstructuredGrid>\n'
+        f'<Piece NumberOfPoints="{M}" NumberOfCells="{M}">\n'
+        f'<Points>{_vtk_array("Points", X3, 3)}</Points>\n<Cells>'
+        f'{_vtk_array("connectivity", ends, 1, "Int64", "<i8")}'
+        f'{_vtk_array("offsets", 2 * np.arange(1, M + 1), 1, "Int64", "<i8")}'
+        f'{_vtk_array("types", np.full(M, 3), 1, "UInt8", "u1")}</Cells>\n'  # 3: VTK_LINE
+        "</Piece>\n</UnstructuredGrid>\n</VTKFile>\n"
     )
     Path(path).write_text(xml)
 

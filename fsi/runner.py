@@ -27,7 +27,7 @@ from fsi.coupling import CoupledSolver
 from fsi.errors import ConfigError, FsiError, InstabilityError, SolidSolveError
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import (PVDCollection, SeriesWriter, make_folder, oscillation_period, read_series, save_snapshot,
-                    write_vti)
+                    write_curve, write_vti)
 from fsi.structures import FESolid, SpringMembrane, enclosed_area, enclosed_volume, initial_displacement
 from fsi.user_code import is_reference
 
@@ -390,6 +390,7 @@ class Run:
         self.snap_times: list[float] = []  # the times of the snapshots written
         self.fields_dir = self.out / "fields"
         self.pvd = PVDCollection(self.out / "fluid.pvd")
+        self.membrane_pvd = PVDCollection(self.out / "membrane.pvd")  # a membrane's curve (the FE solid: XDMF)
         try:
             self.structure.forces(X0)
         except SolidSolveError as e:
@@ -456,9 +457,10 @@ class Run:
         self._on_rank0(lambda: checkpoint.truncate_series(self.out / "series.csv", self.rows, COLUMNS))
         if self.rank == 0:
             self.series = SeriesWriter(self.out / "series.csv", COLUMNS, append=True)
-            if self.pvd.path.exists():
-                self.pvd.entries = [(float(t), f"fields/fluid_{k:03d}.vti")
-                                    for k, t in enumerate(st["snapshot_times"][: self.snapshots])]
+            for pvd, name in ((self.pvd, "fluid_{:03d}.vti"), (self.membrane_pvd, "membrane_{:03d}.vtu")):
+                if pvd.path.exists():
+                    pvd.entries = [(float(t), f"fields/{name.format(k)}")
+                                   for k, t in enumerate(st["snapshot_times"][: self.snapshots])]
         self.snap_times = list(st["snapshot_times"][: self.snapshots])
         # The requests not taken yet (a checkpoint of an older fsi: those after the last midpoint).
         self.snapped_until = float(st.get("snapped_until", s.t - 0.5 * self.dt))
@@ -573,6 +575,10 @@ class Run:
             name = f"fluid_{k:03d}.vti"
             write_vti(self.fields_dir / name, self.grid, {"velocity": v_nodes, "vorticity": vort})
             self.pvd.add(t, f"fields/{name}")
+            if not fe:  # the membrane's curve, its markers in order
+                name = f"membrane_{k:03d}.vtu"
+                write_curve(self.fields_dir / name, X)
+                self.membrane_pvd.add(t, f"fields/{name}")
 
     # -- guards ------------------------------------------------------------------------
     def _smaller_dt(self, factor):
@@ -717,8 +723,8 @@ class Run:
 # What a run writes in its folder (run.log is fsi study's): a fresh run removes an earlier
 # run's, whose checkpoint a --resume would take up and whose snapshots and summary would be
 # read as the new run's.
-_OUTPUTS = re.compile(r"(checkpoint\.npz(\.tmp)?|summary\.toml|series\.csv|fluid\.pvd|snapshot_\d{3,}\.npz"
-                      r"|fields/(fluid_\d{3,}\.vti|solid_\d{3,}\.(xdmf|h5)))")
+_OUTPUTS = re.compile(r"(checkpoint\.npz(\.tmp)?|summary\.toml|series\.csv|(fluid|membrane)\.pvd|snapshot_\d{3,}\.npz"
+                      r"|fields/(fluid_\d{3,}\.vti|membrane_\d{3,}\.vtu|solid_\d{3,}\.(xdmf|h5)))")
 # The VTX folders beside the XDMF files where dolfinx has ADIOS2 (fsi.solid.output).
 _OUTPUT_FOLDERS = re.compile(r"fields/solid_\d{3,}_(displacement|cells|cauchy_stress|von_mises)\.bp")
 

@@ -496,6 +496,30 @@ def test_resume_keeps_the_fields_already_written(tmp_path):
     assert (off / "fields" / "solid_002.xdmf").exists() and (off / "fields" / "fluid_002.vti").exists()
 
 
+def test_a_membranes_curve_is_written_for_paraview(tmp_path):
+    """A membrane's snapshots write its curve (fields/membrane_*.vtu, membrane.pvd): meshio reads
+    the markers of the snapshot, joined in order into a closed curve; a resume keeps the earlier
+    entries, a fresh run removes an earlier run's files."""
+    import meshio
+
+    common = ["time.dt=0.004", "time.t_end=0.04", "output.fields=true", "output.snapshot_times=[0.0, 0.01, 0.03]"]
+    run_case(membrane_case(*common, "time.max_steps=5"), tmp_path)
+    run_case(membrane_case(*common), tmp_path, resume=True)
+    pvd = (tmp_path / "membrane.pvd").read_text()
+    assert pvd.count("<DataSet") == 3, pvd
+    for k in range(3):
+        with np.load(tmp_path / f"snapshot_{k:03d}.npz") as z:
+            X, t = z["markers"], float(z["t"])
+        assert f'<DataSet timestep="{t!r}" file="fields/membrane_{k:03d}.vtu"/>' in pvd
+        m = meshio.read(tmp_path / "fields" / f"membrane_{k:03d}.vtu")
+        assert np.array_equal(m.points[:, :2], X) and not m.points[:, 2].any()
+        M = len(X)
+        assert np.array_equal(m.cells_dict["line"], np.column_stack([np.arange(M), (np.arange(M) + 1) % M]))
+    run_case(membrane_case(*common[:3], "output.snapshot_times=[0.0]"), tmp_path)
+    assert sorted(p.name for p in (tmp_path / "fields").glob("membrane_*")) == ["membrane_000.vtu"]
+    assert (tmp_path / "membrane.pvd").read_text().count("<DataSet") == 1
+
+
 def test_fresh_run_clears_an_earlier_runs_output(tmp_path):
     """A fresh run in a used folder leaves nothing of the earlier run: its checkpoint would be
     resumed from (splicing two runs' series), its snapshots and summary read as the new run's.
