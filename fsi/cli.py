@@ -82,6 +82,11 @@ def cmd_study(args):
     from fsi.studies import batch, collagen
 
     _one_process("study")
+    if args.name != ["collagen"]:
+        return _own_study(args)
+    if args.vary:
+        raise FsiError("--vary is for a study of your own case files (fsi study A.toml ... --vary "
+                       "section.key=v1,v2); the collagen study's cases are Table 1's")
     if args.compare_schemes:
         return _compare_schemes(args)
     cases = collagen.cases(quick=args.quick, overrides=args.set)  # validated before any run
@@ -95,6 +100,28 @@ def cmd_study(args):
     print(f"figures: {', '.join(str(p) for p in drawn)}")
     if len(drawn) < 2:
         print("fig1_snapshots.png not drawn: case III wrote no snapshots (output.snapshot_times)")
+    return 0 if len(summaries) == len(cases) else 1
+
+
+def _own_study(args):
+    """fsi study A.toml [B.toml ...] [--vary ...]: each case in DIR/<name>, the table, the figure."""
+    from fsi import plotting
+    from fsi.studies import batch, sweep
+
+    if "collagen" in args.name:
+        raise FsiError(f"fsi study {' '.join(args.name)}: collagen is a study of its own; give it alone")
+    for flag, given in (("--quick", args.quick), ("--compare-schemes", args.compare_schemes)):
+        if given:
+            raise FsiError(f"{flag} is for the collagen study; a study of your own takes your case files as "
+                           f"they are (--set changes any value)")
+    cases = sweep.cases(args.name, args.set, args.vary)  # validated before any run
+    out = Path(args.output)
+    summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options)
+    sweep.write_record(out, cases)
+    table = batch.summary_table(summaries)
+    print(table)
+    (out / "summary.txt").write_text(table + "\n")
+    print(f"figure: {plotting.draw_cases_study(out, [c.name for c in cases])}")
     return 0 if len(summaries) == len(cases) else 1
 
 
@@ -124,6 +151,7 @@ def _compare_schemes(args):
 
 def cmd_plot(args):
     from fsi import plotting
+    from fsi.studies import sweep
     from fsi.studies.collagen import SCHEMES
 
     _one_process("plot")
@@ -135,7 +163,10 @@ def cmd_plot(args):
         raise FsiError(f"fsi plot {d}: one run's folder; fsi plot draws a study's (the -o of fsi study, with "
                        f"its case folders I..V)")
     try:
-        if any((d / scheme).is_dir() for scheme in SCHEMES):  # a --compare-schemes study
+        names = sweep.names(d)
+        if names is not None:  # a study of one's own
+            plotting.draw_cases_study(d, names)
+        elif any((d / scheme).is_dir() for scheme in SCHEMES):  # a --compare-schemes study
             for scheme in SCHEMES:
                 if (d / scheme).is_dir():
                     plotting.draw_collagen_study(d / scheme)
@@ -183,8 +214,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", **override)
     r.set_defaults(func=cmd_run)
 
-    s = sub.add_parser("study", help="run a named study (collagen: the seed's Table 1)")
-    s.add_argument("name", choices=["collagen"])
+    s = sub.add_parser("study", help="run the collagen study (the seed's Table 1), or one of your own case files",
+                       epilog="fsi study collagen -o DIR runs Table 1's five cases; fsi study A.toml [B.toml ...] "
+                              "-o DIR runs your case files (each --vary section.key=v1,v2,... once per value, "
+                              "several --vary: every combination), each in DIR/<case name>")
+    s.add_argument("name", nargs="+", metavar="collagen|CASE.toml", help="collagen, or your case files")
+    s.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
+                   help="a study of your own: run each case once per value (repeatable: every combination)")
     s.add_argument("-o", "--output", required=True, help="output directory")
     s.add_argument("--quick", action="store_true", help="a short, coarse form (n = 64, 0.3 ms: well under a minute)")
     s.add_argument("-j", "--jobs", type=int, default=2, help="cases run at once (default 2)")

@@ -195,6 +195,34 @@ def draw_compare_schemes(outdir):
     plt.close(fig)
 
 
+def draw_cases_study(outdir, names) -> Path:
+    """fig_energy_ratio.png in ``outdir`` for a study of one's own (fsi.studies.sweep): E(t)/E(0)
+    of each case, and below it each case's area drift."""
+    out = Path(outdir)
+    present = [n for n in names if (out / n / "series.csv").exists()]
+    if not present:
+        raise FsiError(f"no case output ({', '.join(n + '/series.csv' for n in names)}) under {out}")
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7.5), sharex=True,
+                                      gridspec_kw={"height_ratios": [1.6, 1], "hspace": 0.12})
+    for name in present:
+        d = read_series(out / name / "series.csv")
+        top.plot(d["t"] * 1e3, d["energy_ratio"], label=name)
+        bottom.plot(d["t"] * 1e3, d["area_drift"] * 100, label=name)
+    top.set_ylabel("strain energy ratio E(t)/E(0)")
+    bottom.set_ylabel("area drift (A(t) - A(0)) / A(0)  (%)")
+    bottom.set_xlabel("t (ms)")
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+    bottom.axhline(0.0, color="k", lw=0.6)
+    bottom.ticklabel_format(axis="y", style="plain", useOffset=False)
+    top.legend(fontsize=8)
+    top.set_title(f"{len(present)} cases ({out.name})", fontsize=11)
+    path = out / "fig_energy_ratio.png"
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
 def _case_value(folder, section, key):
     """``section.key`` of the first case.toml under ``folder`` (None if none)."""
     for f in sorted(Path(folder).glob("*/case.toml")):

@@ -143,6 +143,41 @@ def test_bad_case_fails_before_running(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def test_a_study_of_ones_own_case_files(tmp_path):
+    """fsi study A.toml B.toml --vary KEY=V1,V2 -o DIR: each file once per value, named after its
+    case and the value, in DIR/<name>; the table and the figure; fsi plot DIR redraws it; bad
+    requests are one line before any run."""
+    import tomllib
+
+    for name in ("a", "b"):
+        (tmp_path / f"{name}.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=2e-5",
+                                                       "--set", f"name={name}", "--set", "output.fields=false").stdout)
+    out = fsi_cli("study", "a.toml", "b.toml", "--vary", "solid.E=1e7,4e7", "-o", "sw", "--set",
+                  "output.snapshot_times=[]", cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    names = ["a-E=1e7", "a-E=4e7", "b-E=1e7", "b-E=4e7"]
+    sw = tmp_path / "sw"
+    assert tomllib.loads((sw / "study.toml").read_text())["cases"] == names
+    for name in names:
+        case = tomllib.loads((sw / name / "case.toml").read_text())
+        assert case["name"] == name and case["solid"]["E"] == float(name.split("=")[1])
+        assert case["output"]["snapshot_times"] == []
+        assert any(line.startswith(name + " ") for line in out.stdout.splitlines()), out.stdout
+    (sw / "fig_energy_ratio.png").unlink()
+    assert fsi_cli("plot", str(sw)).returncode == 0 and (sw / "fig_energy_ratio.png").stat().st_size > 10_000
+    for args, message in ((["a.toml", "--quick"], "--quick is for the collagen study"),
+                          (["collagen", "a.toml"], "collagen is a study of its own; give it alone"),
+                          (["collagen", "--vary", "solid.E=1e7"], "--vary is for a study of your own case files"),
+                          (["a.toml", "--vary", "solid.E"], "--vary 'solid.E': expected section.key=value1,value2"),
+                          (["a.toml", "--vary", "solid.E=1e7,"], "no empty value"),
+                          (["a.toml", "--vary", "solid.E=1,2", "--vary", "solid.E=3"], "--vary: each key once"),
+                          (["a.toml", "--vary", "solid.EE=1,2"], "unknown key 'solid.EE'"),
+                          (["a.toml", "a.toml"], "the cases of a study need distinct names")):
+        bad = fsi_cli("study", *args, "-o", "bad", cwd=tmp_path)
+        assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr, (args, bad.stderr)
+        assert not (tmp_path / "bad").exists()
+
+
 def test_study_quick_draws_both_figures(tmp_path):
     # The solid's PETSc options reach every case, a value with a space intact (a monitor file).
     monitor = tmp_path / "a folder" / "monitor.txt"

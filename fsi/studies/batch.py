@@ -127,14 +127,18 @@ def summary_table(summaries: list[dict], labels: dict[str, str] | None = None) -
     """The end-of-study table: per case the period, E/E0 at 0.28 ms and at the end, the area
     drift and the wall time."""
     labels = labels or {}
-    head = f"{'case':<12}{'n':>5}{'dt (s)':>11}{'steps':>7}{'period (ms)':>13}{'E/E0 0.28ms':>13}" \
+    width = max([12] + [len(labels.get(s["name"], s["name"])) + 2 for s in summaries])  # a sweep's long names
+    head = f"{'case':<{width}}{'n':>5}{'dt (s)':>11}{'steps':>7}{'period (ms)':>13}{'E/E0 0.28ms':>13}" \
            f"{'E/E0 end':>10}{'area drift':>12}{'wall (s)':>10}"
     rows = [head, "-" * len(head)]
     for s in summaries:
         period = f"{s['period'] * 1e3:>13.4f}" if math.isfinite(s["period"]) else f"{'-':>13}"
-        rows.append(f"{labels.get(s['name'], s['name']):<12}{s['n']:>5}{s['dt']:>11.3e}{s['steps']:>7}"
-                    f"{period}{s['ratio_028ms']:>13.4f}{s['ratio_end']:>10.4f}"
+        early = f"{s['ratio_028ms']:>13.4f}" if math.isfinite(s["ratio_028ms"]) else f"{'-':>13}"
+        rows.append(f"{labels.get(s['name'], s['name']):<{width}}{s['n']:>5}{s['dt']:>11.3e}{s['steps']:>7}"
+                    f"{period}{early}{s['ratio_end']:>10.4f}"
                     f"{s['area_drift_end'] * 100:>11.3f}%{s['wall_seconds']:>10.1f}")
     if any(not math.isfinite(s["period"]) for s in summaries):
         rows.append("period -: the run holds under two periods of the shape oscillation (t_end too short)")
+    if any(not math.isfinite(s["ratio_028ms"]) for s in summaries):
+        rows.append("E/E0 0.28ms -: the run ends before 0.28 ms")
     return "\n".join(rows)
