@@ -317,7 +317,7 @@ class Run:
     """One case in one output folder: ``Run(case, out).execute()``; ``resume=True`` continues
     from the folder's checkpoint."""
 
-    def __init__(self, case: cfg.Case, outdir, comm=None, resume: bool = False, material=None):
+    def __init__(self, case: cfg.Case, outdir, comm=None, resume: bool = False, material=None, initial=None):
         from mpi4py import MPI
 
         _check_material(case, material)
@@ -329,7 +329,15 @@ class Run:
             from fsi.solid import make_material
 
             material = make_material(so.material, E=so.E, nu=so.nu)
-        self._initial = initial_state(case) if so.kind == "fe" else None
+        if initial is not None and not callable(initial):
+            raise ConfigError(f"initial = {initial!r}: a function u(X) is required (X: the reference boundary "
+                              f"points (M, dim); u: their displacements)")
+        if initial is not None and so.kind != "fe":
+            raise ConfigError(f"initial = {initial!r} is for an FE solid; solid.kind = {so.kind!r} (a membrane "
+                              f"starts as its solid.semi_axes' ellipse)")
+        self._caller_initial = self._initial = initial
+        if initial is None and so.kind == "fe":
+            self._initial = initial_state(case)
         self.comm = comm or MPI.COMM_WORLD
         self.rank = self.comm.rank
         fl = case.fluid
@@ -435,7 +443,8 @@ class Run:
         """The checkpoint's (structure state, the rest), if this run may resume from it."""
         mine, st = checkpoint.read(self.out, self.comm)
         then = str(st.get("case", ""))
-        old, new = _physics_values(then), _physics_values(_physics(self.case, self.material))
+        now = _physics(self.case, self.material, self._caller_initial)
+        old, new = _physics_values(then), _physics_values(now)
         if then and old != new:
             diff = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
             said = ", ".join(f"{k}: {old.get(k, 'none')} then, {new.get(k, 'none')} now" for k in diff)
@@ -509,7 +518,7 @@ class Run:
                          dissipated=self.dissipated, rows=self.rows, snapshots=self.snapshots, E0=self.E0,
                          A0=self.A0, snapshot_times=np.array(self.snap_times, dtype=float),
                          snapped_until=self.snapped_until, material=self.fingerprint,
-                         case=_physics(self.case, self.material), wall_seconds=self._wall())
+                         case=_physics(self.case, self.material, self._caller_initial), wall_seconds=self._wall())
         self.checkpointed = s.step_index  # on file now (rank 0 wrote it or raised)
 
     def _wall(self) -> float:
@@ -742,7 +751,7 @@ def _clear_outputs(out: Path):
 _GUARDS = ("ib.max_marker_gap", "time.cfl_limit")
 
 
-def _physics(case: cfg.Case, material=None) -> str:
+def _physics(case: cfg.Case, material=None, initial=None) -> str:
     """The case's values that a resumed run must share with the checkpoint's (all but the run's
     length, its output and its guards: :func:`_physics_values`), as ``section.key = value``
     lines; a material of the caller's own is named in solid.material's place."""
@@ -750,6 +759,8 @@ def _physics(case: cfg.Case, material=None) -> str:
     d.pop("output")
     if material is not None:
         d["solid"]["material"] = f"{type(material).__name__}({getattr(material, 'name', '')})"
+    if callable(initial):  # the caller's own (one a case file names is its name there)
+        d["solid"]["initial"] = f"function({getattr(initial, '__name__', '')})"
     d["time"] = {k: v for k, v in d["time"].items() if k not in ("t_end", "max_steps")}
     return "\n".join(f"{sec}.{k} = {cfg._toml_value(v)}" for sec, vals in d.items() if isinstance(vals, dict)
                      for k, v in vals.items())
@@ -768,9 +779,11 @@ def _max_op():
     return MPI.MAX
 
 
-def run_case(case: cfg.Case, outdir, comm=None, resume: bool = False, material=None) -> dict:
+def run_case(case: cfg.Case, outdir, comm=None, resume: bool = False, material=None, initial=None) -> dict:
     """Run (or with ``resume``, continue) a case in ``outdir``; returns the summary. ``material``:
     an fsi.solid Material of your own (e.g. ``Material(psi=my_energy, name="mine")``) for the FE
     solid instead of the case's solid.material; solid.E and solid.nu then only set the auto
-    time step (the solid's wave speed sqrt(E / rho)): give its small-strain values there."""
-    return Run(case, outdir, comm, resume=resume, material=material).execute()
+    time step (the solid's wave speed sqrt(E / rho)): give its small-strain values there.
+    ``initial``: a function u(X) of your own (the reference boundary points (M, dim) to their
+    displacements) instead of the case's solid.initial."""
+    return Run(case, outdir, comm, resume=resume, material=material, initial=initial).execute()

@@ -236,9 +236,10 @@ def test_odd_choices_are_warned_about(tmp_path, caplog):
 
 def test_a_users_initial_state_runs_coupled(tmp_path):
     """solid.initial = "file.py:name", a function u(X) of the reference boundary points: the
-    ellipse variant written as one runs the built-in's series bitwise; a function that raises,
-    returns the wrong shape or NaN, or is not a function is one ConfigError naming solid.initial."""
-    from fsi.errors import ConfigError
+    ellipse variant written as one (or given as run_case's initial) runs the built-in's series
+    bitwise; a function that raises, returns the wrong shape or NaN, or is not a function is one
+    ConfigError naming solid.initial."""
+    from fsi.errors import ConfigError, FsiError
 
     case = collagen_case(n=32, t_end=3e-5, initial="ellipse")
     assert case.solid.centre[1] == 0.5 and case.solid.compression == 0.1
@@ -253,8 +254,22 @@ def test_a_users_initial_state_runs_coupled(tmp_path):
     with_file = lambda name: dataclasses.replace(  # noqa: E731
         case, solid=dataclasses.replace(case.solid, initial=f"{mine}:{name}"))
     run_case(with_file("squeeze"), tmp_path / "mine")
-    a, b = (read_series(tmp_path / d / "series.csv") for d in ("builtin", "mine"))
-    assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
+
+    def squeeze(X):  # the same, from Python: run_case(initial=...) in place of solid.initial
+        u = np.zeros_like(X)
+        u[:, 1] = -0.1 * (X[:, 1] - 0.5)
+        return u
+
+    seed = dataclasses.replace(case, solid=dataclasses.replace(case.solid, initial="seed"))
+    run_case(seed, tmp_path / "api", initial=squeeze)
+    a, b, c = (read_series(tmp_path / d / "series.csv") for d in ("builtin", "mine", "api"))
+    assert all(np.array_equal(a[k], b[k], equal_nan=True) and np.array_equal(a[k], c[k], equal_nan=True) for k in a)
+    with pytest.raises(FsiError, match=r"another case \(solid.initial: \"function\(squeeze\)\" then, \"seed\" now\)"):
+        run_case(seed, tmp_path / "api", resume=True)
+    with pytest.raises(ConfigError, match="initial = 3: a function u"):
+        run_case(seed, tmp_path / "x", initial=3)
+    with pytest.raises(ConfigError, match="is for an FE solid; solid.kind = 'membrane'"):
+        run_case(membrane_case(), tmp_path / "x", initial=squeeze)
     for name, message in (("column", r"column\(X\) must return finite displacements shaped as X, the \d+ "
                                      r"reference boundary points \(\d+, 2\); got shape \(\d+, 1\)$"),
                           ("nan", r"nan\(X\) must return .* with non-finite values$"),
