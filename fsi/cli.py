@@ -39,7 +39,7 @@ def cmd_run(args):
     from fsi.runner import Interrupted
 
     case = cfg.load_case(args.case, args.set)
-    _keep_users_case_file(Path(args.case), Path(args.resume or args.output))
+    _keep_users_case_file(Path(args.case), Path(args.resume or args.output), bool(args.resume))
     try:
         summary = run_case(case, args.resume or args.output, resume=bool(args.resume))
     except Interrupted as e:  # collective: every rank stopped after the same step
@@ -50,17 +50,28 @@ def cmd_run(args):
     return 0
 
 
-def _keep_users_case_file(path: Path, out: Path):
+def _keep_users_case_file(path: Path, out: Path, resume: bool = False):
     """Refuse to run when the case file is the run's own record, out/case.toml, but not one fsi
-    wrote (the record would overwrite it: the user's comments and layout lost). A record as fsi
-    wrote it, the way to resume, may be rewritten."""
+    wrote (the record would overwrite it: the user's comments and layout lost). A record fsi
+    wrote (headed cfg.RECORD_HEADER; an older fsi's: exactly its own dump), the way to resume,
+    may be rewritten."""
     from fsi import config as cfg
     from fsi.errors import ConfigError
 
     record = out / "case.toml"
-    if record.exists() and path.resolve() == record.resolve() and path.read_text() != cfg.dumps(cfg.load_case(path)):
-        raise ConfigError(f"{path} is the file the run writes its case record to (-o {out}), and fsi did not "
-                          f"write it: it would be overwritten, your comments with it; give another -o folder")
+    if not (record.exists() and path.resolve() == record.resolve()):
+        return
+    text = path.read_text()
+    if text.startswith(cfg.RECORD_HEADER):
+        return
+    try:
+        if text == cfg.dumps(cfg.load_case(path)):
+            return
+    except ConfigError:  # not loadable alone (a path relative to elsewhere): an older record, say
+        return
+    fix = "copy it elsewhere and give the copy" if resume else "give another -o folder"
+    raise ConfigError(f"{path} is the file the run writes its case record to ({'--resume' if resume else '-o'} "
+                      f"{out}), and fsi did not write it: it would be overwritten, your comments with it; {fix}")
 
 
 def _one_process(command):
@@ -79,7 +90,7 @@ def _one_process(command):
 
 def cmd_study(args):
     from fsi import plotting
-    from fsi.studies import batch, collagen
+    from fsi.studies import batch, collagen, sweep
 
     _one_process("study")
     if args.name != ["collagen"]:
@@ -90,8 +101,13 @@ def cmd_study(args):
     if args.compare_schemes:
         return _compare_schemes(args)
     cases = collagen.cases(quick=args.quick, overrides=args.set)  # validated before any run
+    sweep.check_user_code(cases)
     out = Path(args.output)
-    summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options)
+    summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options,
+                                before=lambda: _start_record(out))
+    if not summaries:
+        print(f"no case finished: see each case's run.log under {out}")
+        return 1
     labels = {s.case: f"{s.case} ({s.molar:.2f} M)" for s in collagen.TABLE1}
     table = batch.summary_table(summaries, labels)
     print(table)
@@ -110,14 +126,24 @@ def _own_study(args):
 
     if "collagen" in args.name:
         raise FsiError(f"fsi study {' '.join(args.name)}: collagen is a study of its own; give it alone")
+    odd = [f for f in args.name if not f.endswith(".toml") and not Path(f).is_file()]
+    if odd:
+        raise FsiError(f"fsi study {' '.join(odd)}: neither the collagen study nor a case file (.toml)")
     for flag, given in (("--quick", args.quick), ("--compare-schemes", args.compare_schemes)):
         if given:
             raise FsiError(f"{flag} is for the collagen study; a study of your own takes your case files as "
                            f"they are (--set changes any value)")
-    cases = sweep.cases(args.name, args.set, args.vary)  # validated before any run
+    sources = sweep.cases(args.name, args.set, args.vary)  # validated before any run
+    cases = [case for _, case in sources]
+    sweep.check_user_code(cases)
     out = Path(args.output)
-    summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options)
-    sweep.write_record(out, cases)
+    for f, case in sources:  # the study writes each case's record there
+        _keep_users_case_file(Path(f), out / case.name)
+    summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options,
+                                before=lambda: _start_record(out, cases))
+    if not summaries:
+        print(f"no case finished: see each case's run.log under {out}")
+        return 1
     table = batch.summary_table(summaries)
     print(table)
     (out / "summary.txt").write_text(table + "\n")
@@ -125,14 +151,31 @@ def _own_study(args):
     return 0 if len(summaries) == len(cases) else 1
 
 
+def _start_record(out: Path, cases=None):
+    """What a study's folder says of its kind, written before its cases run (fsi plot reads it):
+    ``cases`` (a study of one's own) its study.toml; None (the collagen study) none, and the
+    other kind's figures go."""
+    from fsi.studies import sweep
+
+    if cases is None:
+        (out / sweep.RECORD).unlink(missing_ok=True)
+        (out / "fig_energy_ratio.png").unlink(missing_ok=True)
+    else:
+        sweep.write_record(out, cases)
+        for fig in ("fig2_energy_ratio.png", "fig1_snapshots.png", "fig2_compare_schemes.png"):
+            (out / fig).unlink(missing_ok=True)
+
+
 def _compare_schemes(args):
     """The five cases on each scheme, in DIR/<scheme>/<case>; both tables; the comparison figure."""
     from fsi import plotting
-    from fsi.studies import batch, collagen
+    from fsi.studies import batch, collagen, sweep
 
     sets = collagen.scheme_cases(quick=args.quick, overrides=args.set)  # all validated before any run
+    sweep.check_user_code([c for cases in sets.values() for c in cases])
     out = Path(args.output)
-    summaries = batch.run_case_sets(sets, out, jobs=args.jobs, extra_args=args.solid_options)
+    summaries = batch.run_case_sets(sets, out, jobs=args.jobs, extra_args=args.solid_options,
+                                    before=lambda: _start_record(out))
     labels = {s.case: f"{s.case} ({s.molar:.2f} M)" for s in collagen.TABLE1}
     tables = []
     for scheme, kernel in collagen.SCHEMES.items():
@@ -214,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", **override)
     r.set_defaults(func=cmd_run)
 
-    s = sub.add_parser("study", help="run the collagen study (the seed's Table 1), or one of your own case files",
+    s = sub.add_parser("study", help="run the collagen study (the seed's Table 1), or a study of your own case files",
                        epilog="fsi study collagen -o DIR runs Table 1's five cases; fsi study A.toml [B.toml ...] "
                               "-o DIR runs your case files (each --vary section.key=v1,v2,... once per value, "
                               "several --vary: every combination), each in DIR/<case name>")

@@ -122,7 +122,10 @@ class SolidConfig(_Section):
     ``interior_spacing`` (also in h, 0 for a uniform mesh) grades the FE mesh inwards.
     ``initial`` picks the pre-deformation: the seed's ("seed", lambda = -compression only where
     |X2 - c2|/r >= 1/sqrt 2), the smooth ellipse ("ellipse", lambda everywhere), a uniform
-    compression ("uniform", u = -compression (X - c)) or none.
+    compression ("uniform", u = -compression (X - c)), none, or a function u(X) of your own
+    ("file.py:name": the reference boundary points (M, dim) to their displacements).
+    ``material``: a built-in's name, or your own ("file.py:name": a function psi(F), a Material,
+    or a Material subclass, made with E and nu if it takes them).
     ``newton_rtol``: the solid's Newton stops when the out-of-balance interior forces are below
     it times the boundary reactions (1e-6 changes E/E0 by 1e-8 against 1e-8, at 3.3 instead of
     4.5 iterations a step in the study). The membrane (``kind = "membrane"``) is an ellipse of ``semi_axes`` with zero-rest-length
@@ -268,8 +271,9 @@ class Case:
 
     def __post_init__(self):
         _check(isinstance(self.name, str) and self.name.strip() and self.name.isprintable() and "/" not in self.name
-               and self.name not in (".", ".."), "", "name", self.name,
-               "a non-empty printable string without '/' is required (it names the case's folder in a study)")
+               and self.name not in (".", "..") and len(self.name.encode()) <= 200, "", "name", self.name,
+               "a non-empty printable string without '/', at most 200 bytes, is required (it names the case's "
+               "folder in a study)")
         self._check_geometry()
 
     def _check_geometry(self):
@@ -400,10 +404,16 @@ def _toml_value(v):
     raise TypeError(type(v))
 
 
-def dumps(case: Case) -> str:
-    """The case as TOML; ``load_case`` reads it back to an equal case."""
+# The first line of a run's record of its case (DIR/case.toml): fsi may rewrite such a file,
+# never a case file of the user's own (fsi.cli).
+RECORD_HEADER = "# fsi's record of the case as run: fsi run DIR/case.toml --resume DIR continues it"
+
+
+def dumps(case: Case, record: bool = False) -> str:
+    """The case as TOML (``record``: headed as a run's record); ``load_case`` reads it back to an
+    equal case."""
     d = case_to_dict(case)
-    lines = [f"name = {_toml_value(d.pop('name'))}"]
+    lines = ([RECORD_HEADER] if record else []) + [f"name = {_toml_value(d.pop('name'))}"]
     for section, values in d.items():
         lines.append(f"\n[{section}]")
         lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]

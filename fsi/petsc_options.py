@@ -42,7 +42,10 @@ def split(words, prefix: str) -> tuple[list[tuple[str, str | None]], list[str]]:
 def refusal(error, prefix: str) -> str:
     """What a PETSc.Error from setFromOptions says, as one line naming the options of ``prefix``
     (PETSc's own last lines: e.g. "Unable to find requested PC type bogus")."""
-    given = [f"-{k}" + ("" if v in (None, "") else f" {v}") for k, v in _given(prefix).items()]
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    given = [f"-{k}" + (f" {v}" if (v := opts.getString(k, "")) else "") for k in _given(prefix)]
     lines = [ln.split("] ", 1)[-1].strip() for ln in str(error).splitlines()[1:]]
     reason = next((ln for ln in reversed(lines) if ln), str(error))
     return f"PETSc refused the options -{prefix}... ({' '.join(sorted(given))}): {reason}"
@@ -63,6 +66,13 @@ def check(prefix: str) -> None:
         raise ConfigError(refusal(e, prefix)) from None
     finally:
         snes.destroy()
+    # The throwaway SNES (gmres, ilu) read options the real solver may not: set afresh, they
+    # count as unread again (unused() asks after the real solver's first solve).
+    opts = PETSc.Options()
+    for key in _given(prefix):
+        value = opts.getString(key, "")  # not getAll's: it splits a value at its spaces
+        opts.delValue(key)
+        opts.setValue(key, value)
 
 
 UNUSED = "PETSc did not use"  # how a run's log says so (a study repeats it from its cases' logs)
@@ -77,7 +87,10 @@ def unused(prefix: str) -> list[str]:
 
     from petsc4py import PETSc
 
-    used = ctypes.CDLL(PETSc.__file__).PetscOptionsUsed  # found among the module's libraries
+    try:
+        used = ctypes.CDLL(PETSc.__file__).PetscOptionsUsed  # found among the module's libraries
+    except (OSError, AttributeError):  # a PETSc that does not export it: nothing to say
+        return []
     unread = []
     for key in _given(prefix):
         flag = ctypes.c_int(0)  # a PetscBool
@@ -86,11 +99,12 @@ def unused(prefix: str) -> list[str]:
     return sorted(unread)
 
 
-def _given(prefix: str) -> dict:
-    """{key: value} of the options of ``prefix`` in PETSc's database (reading them marks none used)."""
+def _given(prefix: str) -> list[str]:
+    """The keys of the options of ``prefix`` in PETSc's database (reading them marks none used;
+    their values are opts.getString's: getAll splits a value at its spaces)."""
     from petsc4py import PETSc
 
-    return {k: v for k, v in PETSc.Options().getAll().items() if k.startswith(prefix)}
+    return [k for k in PETSc.Options().getAll() if k.startswith(prefix)]
 
 
 def given(prefix: str) -> list[str]:

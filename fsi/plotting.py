@@ -216,7 +216,10 @@ def draw_cases_study(outdir, names) -> Path:
     bottom.axhline(0.0, color="k", lw=0.6)
     bottom.ticklabel_format(axis="y", style="plain", useOffset=False)
     top.legend(fontsize=8)
-    top.set_title(f"{len(present)} cases ({out.name})", fontsize=11)
+    missing = [n for n in names if n not in present]
+    title = f"{len(present)} cases" if not missing else f"{len(present)} of {len(names)} cases (no output: " \
+        f"{', '.join(missing)})"
+    top.set_title(f"{title}, {out.name}", fontsize=11)
     path = out / "fig_energy_ratio.png"
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)

@@ -196,7 +196,7 @@ def _warn_odd_choices(case: cfg.Case) -> None:
     from fsi.ib import KERNELS
 
     fl, so = case.fluid, case.solid
-    cores = len(os.sched_getaffinity(0))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     if fl.threads > cores:
         log.warning("%s: fluid.threads = %d is more than the %d cores this process may use: FFTW's threads "
                     "share them, which is slower, not faster", case.name, fl.threads, cores)
@@ -264,7 +264,19 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
     structure = FESolid(solid)
     X_ref = structure.reference_positions
     kind = initial if initial is not None else initial_state(case)
-    return structure, X_ref + initial_displacement(X_ref, kind, so.centre, so.radius, so.compression)
+    if callable(kind) and comm.size > 1:  # a user's u(X) on rank 0 alone: every rank starts alike
+        u = error = None
+        if comm.rank == 0:
+            try:
+                u = initial_displacement(X_ref, kind, so.centre, so.radius, so.compression)
+            except ConfigError as e:
+                error = e
+        u, error = comm.bcast((u, error), root=0)
+        if error is not None:
+            raise error
+    else:
+        u = initial_displacement(X_ref, kind, so.centre, so.radius, so.compression)
+    return structure, X_ref + u
 
 
 def shape_mode(X, centre) -> float:
@@ -402,9 +414,12 @@ class Run:
         try:
             self.structure.forces(X0)
         except SolidSolveError as e:
-            raise SolidSolveError(f"{case.name}: step 0, t = 0: the initial deformation (solid.initial = "
-                                  f"{case.solid.initial!r}, solid.compression = {case.solid.compression}) has no "
-                                  f"equilibrium: {e}; try a smaller solid.compression or a finer mesh, or check the "
+            own = callable(self._initial)  # a user's u(X): solid.compression is not its size
+            given = "run_case's initial" if self._caller_initial is not None else f"solid.initial = {case.solid.initial!r}"
+            which = given if own else f"{given}, solid.compression = {case.solid.compression}"
+            smaller = "a smaller displacement from your u(X)" if own else "a smaller solid.compression"
+            raise SolidSolveError(f"{case.name}: step 0, t = 0: the initial deformation ({which}) has no "
+                                  f"equilibrium: {e}; try {smaller} or a finer mesh, or check the "
                                   f"material (solid.E = {case.solid.E:g}, solid.nu = {case.solid.nu:g})") from e
         # The first solve has read what it will (a membrane has no PETSc solver at all).
         unread = petsc_options.unused("solid_") if fe else petsc_options.given("solid_")
@@ -425,7 +440,7 @@ class Run:
                 _clear_outputs(self.out)
             self._start(X0)
         if self.rank == 0:  # the folder is this run's from here on
-            (self.out / "case.toml").write_text(cfg.dumps(case))
+            (self.out / "case.toml").write_text(cfg.dumps(case, record=True))
 
     # -- state -------------------------------------------------------------------------
     def _start(self, X0):
@@ -761,6 +776,9 @@ def _physics(case: cfg.Case, material=None, initial=None) -> str:
         d["solid"]["material"] = f"{type(material).__name__}({getattr(material, 'name', '')})"
     if callable(initial):  # the caller's own (one a case file names is its name there)
         d["solid"]["initial"] = f"function({getattr(initial, '__name__', '')})"
+    for key in ("material", "initial"):  # a file's own by its name alone: a resume may be run from
+        if is_reference(d["solid"][key]):  # another folder (the material's fingerprint guards the energy)
+            d["solid"][key] = "file.py:" + d["solid"][key].rpartition(":")[2]
     d["time"] = {k: v for k, v in d["time"].items() if k not in ("t_end", "max_steps")}
     return "\n".join(f"{sec}.{k} = {cfg._toml_value(v)}" for sec, vals in d.items() if isinstance(vals, dict)
                      for k, v in vals.items())

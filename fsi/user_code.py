@@ -12,18 +12,34 @@ def is_reference(text) -> bool:
 
 
 def load(reference: str, where: str):
-    """The object ``name`` of the file in ``reference`` (the file run as a module); ``where``
-    (e.g. "solid.material = '...'") starts every error, each one ConfigError line."""
+    """The object ``name`` of the file in ``reference``, the file run as ``python file.py`` would
+    (its folder first on sys.path, so it may import modules beside it; registered in sys.modules,
+    as dataclasses and pickling need); ``where`` (e.g. "solid.material = '...'") starts every
+    error, each one ConfigError line."""
+    import hashlib
     import importlib.util
+    import os
+    import sys
 
     path, _, name = str(reference).rpartition(":")
+    full = os.path.abspath(path)
+    # A module name per file (a material and an initial state may share a file, or a name); the
+    # file is run afresh each time, so an edited file is what a new run gets.
+    key = "fsi_user_" + hashlib.sha256(full.encode()).hexdigest()[:16]
+    folder = os.path.dirname(full)
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
     try:
-        spec = importlib.util.spec_from_file_location(f"fsi_user_{name}", path)
+        spec = importlib.util.spec_from_file_location(key, full)
         module = importlib.util.module_from_spec(spec)
+        sys.modules[key] = module
         spec.loader.exec_module(module)
-    except OSError as e:
-        raise ConfigError(f"{where}: cannot read {path}: {e.strerror or e}") from None
-    except Exception as e:  # the user's own code: whatever it raised, said in one line
+    except BaseException as e:  # the user's own code: whatever it raised (sys.exit too), one line
+        sys.modules.pop(key, None)
+        if isinstance(e, KeyboardInterrupt):
+            raise
+        if isinstance(e, OSError) and e.filename == full:
+            raise ConfigError(f"{where}: cannot read {path}: {e.strerror or e}") from None
         raise ConfigError(f"{where}: running {path} failed: {type(e).__name__}: {e}") from None
     if not hasattr(module, name):
         found = sorted(k for k, v in vars(module).items() if not k.startswith("_") and callable(v))

@@ -70,10 +70,13 @@ def test_solid_petsc_options_pass_through(tmp_path):
     assert before.returncode == 0, before.stderr
     assert "SNES Function norm" in before.stdout + before.stderr
     # PETSc ignores what it does not read: said, and the run goes on.
-    typo = fsi_cli(*base, "-solid_snes_max_it", "30", "-solid_snes_monitr")
+    # -solid_ksp_gmres_restart: for a KSP type the solid's Newton does not use (it is preonly), though
+    # the CLI's check of the options (a default SNES) reads it.
+    typo = fsi_cli(*base, "-solid_snes_max_it", "30", "-solid_snes_monitr", "-solid_ksp_gmres_restart", "50")
     assert typo.returncode == 0, typo.stderr
     assert typo.stderr.count("PETSc did not use") == 1, typo.stderr
-    assert "I: PETSc did not use -solid_snes_monitr (misspelt, or for a solver type not in use)" in typo.stderr
+    assert ("I: PETSc did not use -solid_ksp_gmres_restart -solid_snes_monitr (misspelt, or for a solver type not "
+            "in use)") in typo.stderr
     membrane = fsi_cli(*base, "--set", "solid.kind=membrane", "--set", "time.t_end=0.02", "-solid_snes_monitor")
     assert membrane.returncode == 0, membrane.stderr
     assert ("PETSc did not use -solid_snes_monitor (they are for the FE solid's Newton solver; this solid is a "
@@ -134,6 +137,26 @@ def test_a_users_case_file_is_not_overwritten(tmp_path):
     assert "t_end = 2e-05" in record.read_text()
 
 
+def test_a_run_with_a_users_file_resumes_from_elsewhere(tmp_path):
+    """A run whose material file was named relative to its folder resumes from another folder,
+    the file named as it is from there: the record is fsi's (rewritten with the new --set), and
+    the material is compared by its fingerprint, not by the path's text."""
+    from fsi.io import read_series
+
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "mat.py").write_text("from fsi.solid import NeoHookean\nmade = NeoHookean(E=2.138e7, nu=0.27)\n")
+    (work / "c.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=2e-5",
+                                         "--set", "output.fields=false").stdout)
+    first = fsi_cli("run", "c.toml", "-o", "out", "--set", "solid.material=mat.py:made", "--set", "time.max_steps=2",
+                    cwd=work)
+    assert first.returncode == 0, first.stderr
+    again = fsi_cli("run", "work/out/case.toml", "--resume", "work/out", "--set", "time.max_steps=0",
+                    "--set", f"solid.material={work}/mat.py:made", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert "resumed at step 2" in again.stderr and len(read_series(work / "out" / "series.csv")["t"]) > 3
+
+
 def test_bad_case_fails_before_running(tmp_path):
     case = tmp_path / "c.toml"
     case.write_text('[solid]\nE = -1.0\n')
@@ -144,14 +167,16 @@ def test_bad_case_fails_before_running(tmp_path):
 
 
 def test_a_study_of_ones_own_case_files(tmp_path):
-    """fsi study A.toml B.toml --vary KEY=V1,V2 -o DIR: each file once per value, named after its
-    case and the value, in DIR/<name>; the table and the figure; fsi plot DIR redraws it; bad
-    requests are one line before any run."""
+    """fsi study A.toml B.toml --vary KEY=V1,V2 -o DIR: each file once per value, named after the
+    file and the value, in DIR/<name>; the table and the figure; fsi plot DIR redraws it; bad
+    requests (a broken material file among them) are one line before any run."""
     import tomllib
 
-    for name in ("a", "b"):
-        (tmp_path / f"{name}.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=2e-5",
-                                                       "--set", f"name={name}", "--set", "output.fields=false").stdout)
+    text = fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=2e-5", "--set", "output.fields=false").stdout
+    (tmp_path / "sub").mkdir()
+    for name in ("a", "b", "sub/a"):  # all named I inside: a study names its cases after their files
+        (tmp_path / f"{name}.toml").write_text(text)
+    (tmp_path / "raises.py").write_text("import math\nmath.sqrt(-1)\n")
     out = fsi_cli("study", "a.toml", "b.toml", "--vary", "solid.E=1e7,4e7", "-o", "sw", "--set",
                   "output.snapshot_times=[]", cwd=tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
@@ -172,16 +197,38 @@ def test_a_study_of_ones_own_case_files(tmp_path):
                           (["a.toml", "--vary", "solid.E=1e7,"], "no empty value"),
                           (["a.toml", "--vary", "solid.E=1,2", "--vary", "solid.E=3"], "--vary: each key once"),
                           (["a.toml", "--vary", "solid.EE=1,2"], "unknown key 'solid.EE'"),
-                          (["a.toml", "a.toml"], "the cases of a study need distinct names")):
+                          (["a.toml", "sub/a.toml"], "a study names its cases after their files, and these share a "
+                                                     "name; rename one"),
+                          (["a.toml", "--vary", "solid.E=1e7,1.0e7"], "the same value more than once (1.0e7, 1e7)"),
+                          (["a.toml", "--vary", "solid.mesh_file=x/y,x_y"], "values that name their cases alike"),
+                          (["a.toml", "--set", "solid.E=1e7", "--vary", "solid.E=2e7"], "given by --set and by --vary"),
+                          (["a.toml", "--set", "name=x"], "names its cases after their files"),
+                          (["colagen"], "fsi study colagen: neither the collagen study nor a case file"),
+                          (["a.toml", "--set", "solid.material=raises.py:psi", "--vary", "solid.E=1e7,2e7"],
+                           "solid.material = 'raises.py:psi': running raises.py failed: ValueError: math domain error")):
         bad = fsi_cli("study", *args, "-o", "bad", cwd=tmp_path)
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr, (args, bad.stderr)
         assert not (tmp_path / "bad").exists()
+    # A case file of the user's own where the study writes a case's record: refused, kept.
+    mine = sw / "case" / "case.toml"  # named "case" after its file: the record would be itself
+    mine.parent.mkdir()
+    mine.write_text("# my notes\n" + (tmp_path / "a.toml").read_text())
+    refused = fsi_cli("study", str(mine), "-o", str(sw))
+    assert refused.returncode == 2 and "fsi did not write it" in refused.stderr, refused.stderr
+    assert mine.read_text().startswith("# my notes")
+    # study.toml says what fsi plot draws: damaged, it says so.
+    (sw / "study.toml").write_text('cases = "abc"\n')
+    damaged = fsi_cli("plot", str(sw))
+    assert damaged.returncode == 2 and "cases must be a non-empty list of case names" in damaged.stderr
 
 
 def test_study_quick_draws_both_figures(tmp_path):
     # The solid's PETSc options reach every case, a value with a space intact (a monitor file).
     monitor = tmp_path / "a folder" / "monitor.txt"
     monitor.parent.mkdir()
+    # A study of one's own was here: its record and figure go (fsi plot then draws these cases).
+    (tmp_path / "study.toml").write_text('kind = "cases"\ncases = ["I"]\n')
+    (tmp_path / "fig_energy_ratio.png").write_text("old")
     out = fsi_cli("study", "collagen", "--quick", "-o", str(tmp_path), "--set", "fluid.n=32",
                   "-solid_snes_monitor", f"ascii:{monitor}", "-solid_snes_monitr")
     assert out.returncode == 0, out.stdout + out.stderr
@@ -195,6 +242,7 @@ def test_study_quick_draws_both_figures(tmp_path):
     assert "nan" not in out.stdout and "under two periods" in out.stdout, out.stdout
     for fig in ("fig2_energy_ratio.png", "fig1_snapshots.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
+    assert not (tmp_path / "study.toml").exists() and not (tmp_path / "fig_energy_ratio.png").exists()
     (tmp_path / "fig1_snapshots.png").unlink()
     assert fsi_cli("plot", str(tmp_path)).returncode == 0
     assert (tmp_path / "fig1_snapshots.png").exists()

@@ -63,6 +63,29 @@ def test_two_ranks_equal_serial(name, tmp_path):
         assert np.max(np.abs(a - b)) <= 1e-10 * np.max(np.abs(a)), key
 
 
+def test_a_users_files_on_two_ranks(tmp_path):
+    """solid.material and solid.initial from a user's file under mpirun: the serial run's series;
+    u(X) is called once, on rank 0 (each rank's own call could differ: a random u, say)."""
+    calls = tmp_path / "calls.txt"
+    (tmp_path / "mine.py").write_text(
+        "import numpy as np\nfrom fsi.solid import NeoHookean\n"
+        f"made = NeoHookean(E=2.138e7, nu=0.27)\n"
+        "def squeeze(X):\n"
+        f"    with open({str(calls)!r}, 'a') as fh:\n        fh.write('called\\n')\n"
+        "    u = np.zeros_like(X)\n    u[:, 1] = -0.1 * (X[:, 1] - 0.5)\n    return u\n")
+    case = CASES["collagen-2d"]()
+    f = tmp_path / "case.toml"
+    f.write_text(cfg.dumps(cfg.case_from_dict({**cfg.case_to_dict(case), "solid": {
+        **cfg.case_to_dict(case)["solid"], "material": f"{tmp_path}/mine.py:made",
+        "initial": f"{tmp_path}/mine.py:squeeze"}})))
+    serial = _run(f, tmp_path / "serial", 1)
+    assert calls.read_text() == "called\n"
+    parallel = _run(f, tmp_path / "mpi", 2)
+    assert calls.read_text() == "called\n" * 2
+    for key in ("strain_energy", "kinetic_energy", "area", "max_speed"):
+        assert np.max(np.abs(serial[key] - parallel[key])) <= 1e-10 * np.max(np.abs(serial[key])), key
+
+
 def test_an_error_on_one_rank_stops_all_ranks(tmp_path):
     """Rank 0 alone fails (it alone writes the series, and series.csv is a folder): the run must
     not hang with rank 1 waiting in the step's collectives; it stops, non-zero, with the message."""

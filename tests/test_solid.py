@@ -389,6 +389,36 @@ def test_unknown_material():
     assert isinstance(make_material("Neo-Hookean", E=1.0, nu=0.3), NeoHookean)
 
 
+def test_a_material_from_a_users_file(tmp_path):
+    """make_material("file.py:name") runs the file as python would (a module beside it imports, a
+    dataclass under postponed annotations works); a Material subclass gets E and nu if it takes
+    them, else none; whatever the user's code raises (sys.exit too) is one ConfigError."""
+    (tmp_path / "helper.py").write_text("SHEAR = 3.0\n")
+    (tmp_path / "mine.py").write_text(
+        "from __future__ import annotations\n"
+        "from dataclasses import dataclass\n"
+        "import helper\n"
+        "from fsi.solid import Material, NeoHookean\n"
+        "@dataclass\nclass Params:\n    mu: float = helper.SHEAR\n"
+        "class Plain(Material):\n    def psi(self, F):\n        return Params().mu * (F[0, 0] - 1) ** 2\n"
+        "class Stiff(NeoHookean):\n    pass\n"
+        "class Fails(Material):\n    def __init__(self, E, nu):\n        raise ValueError('no')\n"
+        "import sys\n"
+        "def leave():\n    sys.exit(3)\n")
+    plain = make_material(f"{tmp_path}/mine.py:Plain", E=2.0, nu=0.3)
+    assert type(plain).__name__ == "Plain"
+    stiff = make_material(f"{tmp_path}/mine.py:Stiff", E=2.0, nu=0.3)
+    assert stiff.mu == NeoHookean(E=2.0, nu=0.3).mu
+    with pytest.raises(ConfigError, match=r"^solid.material = '.*mine.py:Fails': Fails\(\*\*\{'E': 2.0, 'nu': 0.3\}\) "
+                                          r"failed: ValueError: no$"):
+        make_material(f"{tmp_path}/mine.py:Fails", E=2.0, nu=0.3)
+    (tmp_path / "leaves.py").write_text("import sys\nsys.exit(3)\n")
+    with pytest.raises(ConfigError, match=r"running .*leaves.py failed: SystemExit: 3$"):
+        make_material(f"{tmp_path}/leaves.py:psi", E=2.0, nu=0.3)
+    with pytest.raises(ConfigError, match=r"cannot read .*nothere.py: No such file"):
+        make_material(f"{tmp_path}/nothere.py:psi", E=2.0, nu=0.3)
+
+
 def test_inverted_configuration_restores_state():
     m = disk_mesh(spacing=0.05, comm=MPI.COMM_WORLD)
     solid = QuasiStaticSolid(m, NeoHookean(E=1.0, nu=0.3), max_bisections=1)

@@ -206,11 +206,17 @@ def _material_from_file(spec, params):
     if isinstance(obj, Material):
         return obj
     if isinstance(obj, type) and issubclass(obj, Material):
+        import inspect
+
+        try:  # with the case's E and nu if it takes them, as the built-ins do; else bare
+            takes = inspect.signature(obj).bind_partial(**params) and True
+        except TypeError:
+            takes = False
         try:
-            return obj(**params)
-        except TypeError as e:
-            raise ConfigError(f"{where}: {name}(**{params}) failed: {e} (a Material subclass is made with "
-                              f"the case's solid.E and solid.nu)") from None
+            return obj(**params) if takes else obj()
+        except Exception as e:  # the user's own code: whatever it raised, one line
+            call = f"{name}(**{params})" if takes else f"{name}()"
+            raise ConfigError(f"{where}: {call} failed: {type(e).__name__}: {e}") from None
     if callable(obj) and not isinstance(obj, type):
         return Material(psi=obj, name=name)
     raise ConfigError(f"{where}: {name} is {type(obj).__name__}, not a function psi(F) or a Material")

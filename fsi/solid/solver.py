@@ -242,10 +242,10 @@ class QuasiStaticSolid:
         # of the user's own (-<prefix>pc_type, ..._factor_mat_solver_type or _ordering_type:
         # PETSc's reordering Cholesky, say, factors AIJ only).
         _insert_command_line_options(petsc_prefix)
-        opts = PETSc.Options()
+        given = PETSc.Options().getAll()  # not hasName: that marks an option used (petsc_options.unused)
         self._blocked = self.comm.size == 1 and not any(
-            opts.hasName(petsc_prefix + k) for k in ("pc_type", "pc_factor_mat_solver_type",
-                                                     "pc_factor_mat_ordering_type"))
+            petsc_prefix + k in given for k in ("pc_type", "pc_factor_mat_solver_type",
+                                                "pc_factor_mat_ordering_type"))
         self._A = fem_petsc.create_matrix(self._jacobian_form, "baij" if self._blocked else None)
         # The tangent without the boundary rows and columns eliminated: its mat-vec lifts a
         # boundary increment into the interior's right-hand side (see _predict).
@@ -408,7 +408,7 @@ class QuasiStaticSolid:
         # options only for setFromOptions below, and taken out again (petsc4py 3.18 has no
         # SNES.getLineSearch), so no other object with this prefix inherits it.
         opts, key = PETSc.Options(), prefix + "snes_linesearch_type"
-        default_search = not opts.hasName(key)
+        default_search = key not in opts.getAll()
         if default_search:
             opts.setValue(key, "basic")
         ksp = snes.getKSP()

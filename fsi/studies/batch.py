@@ -52,17 +52,17 @@ def _unused_options_line(path: Path) -> str:
 
 
 def run_cases(cases: list[cfg.Case], outdir, jobs: int = 2, poll: float = 2.0, echo=print,
-              extra_args=()) -> list[dict]:
+              extra_args=(), before=None) -> list[dict]:
     """Run ``cases``, each in ``outdir/<case name>``; their summaries, in the cases' order."""
-    return run_case_sets({"": cases}, outdir, jobs, poll, echo, extra_args)[""]
+    return run_case_sets({"": cases}, outdir, jobs, poll, echo, extra_args, before)[""]
 
 
 def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: float = 2.0,
-                  echo=print, extra_args=()) -> dict[str, list[dict]]:
+                  echo=print, extra_args=(), before=None) -> dict[str, list[dict]]:
     """Run several sets of cases side by side, set ``key``'s in ``outdir/key/<case name>`` (``""``:
     straight in ``outdir``), up to ``jobs`` at once over all sets; the summaries per set.
     ``extra_args`` (command-line words, e.g. the solid's PETSc options) end each case's
-    ``fsi run`` command line."""
+    ``fsi run`` command line; ``before()`` is called once the folder is made, before any case."""
     from fsi.runner import time_step
 
     def folder(key, case):  # where a case runs, relative to outdir
@@ -75,6 +75,8 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
         raise ConfigError(f"name: the cases of a study need distinct names, got {twice} more than once "
                           f"(a --set name=... renames every case)")
     out = make_folder(outdir)  # once the cases are known to fit in it
+    if before is not None:
+        before()
     # Longest first (by step count) keeps the jobs busy to the end.
     pending = sorted(folders, key=lambda fc: -fc[1].time.t_end / time_step(fc[1]))
     running: dict[str, tuple[subprocess.Popen, object]] = {}
@@ -86,7 +88,7 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
             name, case = pending.pop(0)
             d = out / name
             d.mkdir(parents=True, exist_ok=True)
-            (d / "case.toml").write_text(cfg.dumps(case))
+            (d / "case.toml").write_text(cfg.dumps(case, record=True))
             (d / "summary.toml").unlink(missing_ok=True)  # an earlier study's: not this run's result
             logf = open(d / "run.log", "w")
             p = subprocess.Popen([sys.executable, "-m", "fsi", "run", str(d / "case.toml"), "-o", str(d),

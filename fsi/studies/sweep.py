@@ -1,8 +1,9 @@
 """A study of one's own: ``fsi study A.toml [B.toml ...] [--vary section.key=v1,v2,...] -o DIR``.
 
 Every case file, with the ``--set`` overrides, once per combination of the ``--vary`` values (a
-parameter sweep); each case is named after its file's case and its values (``I-E=1e7``), runs in
-``DIR/<name>`` as the collagen study's do, and ``DIR/study.toml`` lists them for ``fsi plot``.
+parameter sweep); each case is named after its file and its values (``a.toml`` with solid.E = 1e7:
+``a-E=1e7``), runs in ``DIR/<name>`` as the collagen study's do, and ``DIR/study.toml`` lists them
+for ``fsi plot``.
 """
 
 from __future__ import annotations
@@ -31,30 +32,75 @@ def _split_values(text: str, raw: str) -> list[str]:
 
 
 def parse_vary(text: str) -> tuple[str, list[str]]:
-    """``section.key=v1,v2`` -> ("section.key", ["v1", "v2"])."""
+    """``section.key=v1,v2`` -> ("section.key", ["v1", "v2"]), each value once."""
     key, eq, raw = text.partition("=")
     key = ".".join(k.strip() for k in key.split("."))
     if not eq or key.count(".") != 1 or not all(key.split(".")):
         raise ConfigError(f"--vary {text!r}: expected section.key=value1,value2,...")
-    return key, _split_values(text, raw)
+    values = _split_values(text, raw)
+    parsed = [repr(cfg.parse_override(f"{key}={v}")[1]) for v in values]
+    twice = sorted({v for v, p in zip(values, parsed) if parsed.count(p) > 1})
+    if twice:
+        raise ConfigError(f"--vary {text!r}: the same value more than once ({', '.join(twice)})")
+    return key, values
 
 
-def cases(files, overrides=(), vary=()) -> list[cfg.Case]:
-    """The study's validated cases (all checked before any is run)."""
+def _tag(key: str, value: str) -> str:
+    """A value's part of a case name: ``E=1e7`` (quotes dropped, '/' made '_': a folder name)."""
+    return (key.split(".")[1] + "=" + value.strip("\"'")).replace("/", "_")
+
+
+def cases(files, overrides=(), vary=()) -> list[tuple[str, cfg.Case]]:
+    """The study's validated cases, each with its file (all checked before any is run)."""
     sweeps = [parse_vary(v) for v in vary]
     keys = [k for k, _ in sweeps]
     if len(set(keys)) < len(keys):
         raise ConfigError(f"--vary: each key once, got {keys}")
+    set_keys = {".".join(p.strip() for p in o.split("=", 1)[0].split(".")) for o in overrides}
+    if "name" in set_keys:
+        raise ConfigError("--set name=...: a study of your own names its cases after their files (and --vary values)")
+    both = sorted(set_keys & set(keys))
+    if both:
+        raise ConfigError(f"{', '.join(both)}: given by --set and by --vary; give it once")
+    stems = [Path(f).stem for f in files]
+    twice = sorted({s for s in stems if stems.count(s) > 1})
+    if twice:
+        raise ConfigError(f"case files {', '.join(f for f in files if Path(f).stem in twice)}: a study names its "
+                          f"cases after their files, and these share a name; rename one")
     out = []
-    for f in files:
+    for f, stem in zip(files, stems):
         for combo in itertools.product(*(values for _, values in sweeps)):
-            sets = [f"{k}={v}" for k, v in zip(keys, combo)]
-            case = cfg.load_case(f, list(overrides) + sets)
-            if sets:  # the name says the values (a folder name: no '/')
-                tag = "-".join(f"{k.split('.')[1]}={v}" for k, v in zip(keys, combo)).replace("/", "_")
-                case = cfg.case_from_dict({**cfg.case_to_dict(case), "name": f"{case.name}-{tag}"})
-            out.append(case)
+            name = "-".join([stem] + [_tag(k, v) for k, v in zip(keys, combo)])
+            sets = list(overrides) + [f"{k}={v}" for k, v in zip(keys, combo)] + [f"name={cfg._toml_value(name)}"]
+            out.append((f, cfg.load_case(f, sets)))
+    names = [c.name for _, c in out]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:  # distinct values whose names agree ('a/x.py' and 'a_x.py')
+        raise ConfigError(f"--vary: values that name their cases alike ({', '.join(twice)}); give values that "
+                          f"differ in more than '/' against '_' or quotes")
     return out
+
+
+def check_user_code(study_cases) -> None:
+    """Load each file a case names (solid.material, solid.initial: "file.py:name") once, now:
+    a broken one is one error before any case runs, not five failed cases."""
+    from fsi.user_code import is_reference
+
+    seen = set()
+    for case in study_cases:
+        so = case.solid
+        for key, value in (("material", so.material), ("initial", so.initial)):
+            if so.kind != "fe" or not is_reference(value) or (key, value, so.E, so.nu) in seen:
+                continue
+            seen.add((key, value, so.E, so.nu))
+            if key == "material":
+                from fsi.solid import make_material
+
+                make_material(value, E=so.E, nu=so.nu)
+            else:
+                from fsi.runner import initial_state
+
+                initial_state(case)
 
 
 def write_record(outdir, study_cases) -> None:
@@ -68,5 +114,7 @@ def names(outdir) -> list[str] | None:
     f = Path(outdir) / RECORD
     if not f.exists():
         return None
-    record = tomllib.loads(f.read_text())
-    return [str(n) for n in record.get("cases", [])]
+    cases_ = tomllib.loads(f.read_text()).get("cases")
+    if not (isinstance(cases_, list) and cases_ and all(isinstance(n, str) for n in cases_)):
+        raise ConfigError(f"{f}: cases must be a non-empty list of case names, got {cases_!r}")
+    return cases_
