@@ -166,6 +166,48 @@ def test_stencils_equal_their_fourier_symbols(dim, n):
     assert np.abs(ops.laplacian(u) - ref).max() <= 1e-12 * np.abs(ref).max()
 
 
+def rhs_by_formula(u, w, f, a_v, c_nb, c_f, c_adv, staggered):
+    """native.rhs's formula in numpy, term by term in the kernel's order (so bitwise equal)."""
+    def at(a, *shifts):  # a(x + sum of s e_j) for (j, s) in shifts
+        for j, s in shifts:
+            a = np.roll(a, -s, axis=j)
+        return a
+    d, out = u.shape[0], np.empty_like(u)
+    for i in range(d):
+        acc = a_v * u[i] + c_f * f[i]
+        t = 0.0
+        for j in range(d):
+            t = t + (at(u[i], (j, 1)) + at(u[i], (j, -1)))
+        acc = acc + c_nb * t
+        t = 0.0
+        for j in range(d):
+            s = i if staggered else j
+            Fp, Fm = w[j] + at(w[j], (s, 1)), at(w[j], (j, -1)) + at(w[j], (j, -1), (s, 1))
+            t = t + (Fp * at(w[i], (j, 1)) - Fm * at(w[i], (j, -1)))
+        out[i] = acc + c_adv * t
+    return out
+
+
+@pytest.mark.parametrize("staggered", [False, True])
+@pytest.mark.parametrize("dim,n", [(2, 18), (2, 26), (2, 64), (3, 20)])
+def test_rhs_kernel_equals_its_formula_at_any_alignment(dim, n, staggered):
+    """The fused right-hand side (native.c: lines cut into blocks of 8 points placed by the
+    input's alignment) bitwise equals its formula, the inputs at every 8-byte offset from a
+    64-byte boundary."""
+    from fsi.fluid import native
+    shape = (dim,) + (n,) * dim
+    size, rng = int(np.prod(shape)), np.random.default_rng(n)
+    raw = np.empty(3 * size + 32)
+    start = -raw.ctypes.data % 64 // 8  # raw[start] on a 64-byte boundary
+    for offset in range(8):
+        u, w, f = (raw[start + offset + k * (size + 8):][:size].reshape(shape) for k in range(3))
+        for a in (u, w, f):
+            a[...] = rng.standard_normal(shape)
+        coefs = (0.7, 0.3, 1.1, -0.4)
+        got = native.rhs(np.empty(shape), u, w, f, *coefs, staggered)
+        assert got.tobytes() == rhs_by_formula(u, w, f, *coefs, staggered).tobytes()
+
+
 @pytest.mark.parametrize("dim,n", [(2, 16), (3, 8)])
 def test_mac_stencils_equal_their_fourier_symbols(dim, n):
     grid = PeriodicGrid(n, 0.7, dim)
@@ -387,6 +429,27 @@ def test_buffers_inputs_untouched_and_loop_aliasing(scheme):
     # v the v_half buffer itself.
     ref = fresh.step(b_half.copy(), f, 0.01)
     assert np.array_equal(ns.step(b_half, f, 0.01)[1], ref[1])
+
+
+def test_an_input_passed_again_is_read_anew_and_checked_again_if_reinterpreted():
+    """The step remembers the last arrays it read in place: the same array passed again is read
+    with its new values, and one given another shape or dtype in place is checked again."""
+    grid = PeriodicGrid(16, 1.0, 2)
+    ns, fresh = NavierStokes(grid, 1.0, 0.01), NavierStokes(grid, 1.0, 0.01)
+    v, f = ns.project(random_field(grid, 12)), random_field(grid, 13)
+    ns.step(v, f, 0.01)
+    f *= 2.0
+    assert np.array_equal(ns.step(v, f, 0.01)[1], fresh.step(v.copy(), f.copy(), 0.01)[1])
+    v.shape = (2, 8, 32)
+    with pytest.raises(ValueError, match="^v must have shape"):
+        ns.step(v, f, 0.01)
+    v.shape = grid.vector_shape
+    f.dtype = np.int64  # the same bytes, now integers: converted like any integer input
+    assert np.array_equal(ns.step(v, f, 0.01)[1], fresh.step(v.copy(), f.astype(np.float64), 0.01)[1])
+    f.dtype = np.float64
+    f[0, 3, 4] = np.nan
+    with pytest.raises(ValueError, match=r"^f must be finite"):
+        ns.step(v, f, 0.01)
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)

@@ -44,6 +44,7 @@ v^{n+1} = v^n (1 + q)/(1 - q), in both schemes.
 
 from __future__ import annotations
 
+import cmath
 import functools
 import math
 
@@ -149,6 +150,9 @@ class NavierStokes(_Stepper):
         self._box = native.spectral_box(self._sym, [slice(0, n)] * (grid.dim - 1) + [slice(0, n // 2 + 1)])
         self._solve = self._box.step_solver(self._fft.spectral, self.nu, 1.0 / self._fft.size)
         self._p_half = self._v_half.ctypes.data
+        self._dc = self._fft.spectral[(slice(None),) + (0,) * grid.dim]  # each component's mean (times N^d)
+        # Per input (v, f): the last array read in place, with what makes that safe (see _input).
+        self._seen = [None, None]
         self._step_sums = functools.partial(lib.fsi_step_sums, grid.dim, grid.n)
         self._sums, self._sums_buf = np.empty(4), np.empty((grid.dim + 1) * grid.n)
 
@@ -174,17 +178,18 @@ class NavierStokes(_Stepper):
         non-finite input makes the mean of the first right-hand side non-finite, which the
         forward FFT gives for free; the step then raises before writing either output.
         """
-        dt = _positive("dt", dt)
-        v = self._readable("v", v, self._v_in)
-        f = self._readable("f", f, self._f_in)
-        fft, pv, pf = self._fft, v.ctypes.data, f.ctypes.data
-        d, h = self.grid.dim, self.grid.h
+        if type(dt) is not float or not 0.0 < dt < math.inf:  # the usual dt: two comparisons
+            dt = _positive("dt", dt)
+        v, pv = self._input(0, "v", v, self._v_in)
+        f, pf = self._input(1, "f", f, self._f_in)
+        fft, d, h = self._fft, self.grid.dim, self.grid.h
         q = 0.5 * dt * self.nu
 
         # Substep 1: rhs = v^n + dt/2 (f/rho - N(v^n)); N = c_adv/(4h) sum_j [...] (operators).
         self._rhs(pv, pv, pf, 1.0, 0.0, 0.5 * dt / self.density, -0.125 * dt / h)
         fft.forward()
-        self._check_finite_inputs(v, f)
+        if not all(map(cmath.isfinite, self._dc.tolist())):  # (numpy's isfinite: 5x the time)
+            self._raise_non_finite(v, f)
         self._solve(dt)
         self._backward_half()
 
@@ -197,6 +202,20 @@ class NavierStokes(_Stepper):
         self._backward_new()
         return self._v_half, self._v_new
 
+    def _input(self, slot, name, x, private):
+        """(array, address) of input x as the step reads it (_readable). A loop passes the same
+        arrays every step: the last one read in place is remembered (and held, so its memory
+        stays put), and is then known by three attribute checks instead of _readable's numpy
+        calls, which, run on caches the step's passes flushed, took 3% of a 2D n = 256 step."""
+        seen = self._seen[slot]
+        if seen is not None and x is seen[0] and (x.shape, x.strides) == seen[1] and x.dtype is seen[2]:
+            return x, seen[3]
+        y = self._readable(name, x, private)
+        address = y.ctypes.data
+        if y is not private:
+            self._seen[slot] = (y, (y.shape, y.strides), y.dtype, address)
+        return y, address
+
     def _readable(self, name, x, private):
         """x as the step can read it: C-contiguous float64, and not a buffer written before its
         last read (v_half, written in substep 1, or the FFT's input); else copied to private."""
@@ -207,14 +226,12 @@ class NavierStokes(_Stepper):
             return private
         return x
 
-    def _check_finite_inputs(self, v, f):
+    def _raise_non_finite(self, v, f):
         # The mean of each rhs component (the k = 0 coefficient) sums every value of v and f.
-        dc = self._fft.spectral[(slice(None),) + (0,) * self.grid.dim]
-        if not np.isfinite(dc).all():
-            self._field("v", v)
-            self._field("f", f)
-            raise NonFiniteInput(f"v and f are finite, but their sums overflow (max |v| = {np.max(np.abs(v)):.3e}, "
-                                 f"max |f| = {np.max(np.abs(f)):.3e})")
+        self._field("v", v)
+        self._field("f", f)
+        raise NonFiniteInput(f"v and f are finite, but their sums overflow (max |v| = {np.max(np.abs(v)):.3e}, "
+                             f"max |f| = {np.max(np.abs(f)):.3e})")
 
     # -- diagnostics (allocate freely: not in the time loop's hot path) ----------------------
     def project(self, v):
