@@ -104,7 +104,7 @@ def cmd_study(args):
     sweep.check_user_code(cases)
     out = Path(args.output)
     summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options,
-                                before=lambda: _start_record(out))
+                                before=lambda: _start_record(out), resume=args.resume)
     if not summaries:
         print(f"no case finished: see each case's run.log under {out}")
         return 1
@@ -140,7 +140,7 @@ def _own_study(args):
     for f, case in sources:  # the study writes each case's record there
         _keep_users_case_file(Path(f), out / case.name)
     summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options,
-                                before=lambda: _start_record(out, cases))
+                                before=lambda: _start_record(out, cases), resume=args.resume)
     if not summaries:
         print(f"no case finished: see each case's run.log under {out}")
         return 1
@@ -175,7 +175,7 @@ def _compare_schemes(args):
     sweep.check_user_code([c for cases in sets.values() for c in cases])
     out = Path(args.output)
     summaries = batch.run_case_sets(sets, out, jobs=args.jobs, extra_args=args.solid_options,
-                                    before=lambda: _start_record(out))
+                                    before=lambda: _start_record(out), resume=args.resume)
     labels = {s.case: f"{s.case} ({s.molar:.2f} M)" for s in collagen.TABLE1}
     tables = []
     for scheme, kernel in collagen.SCHEMES.items():
@@ -267,6 +267,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", required=True, help="output directory")
     s.add_argument("--quick", action="store_true", help="a short, coarse form (n = 64, 0.3 ms: well under a minute)")
     s.add_argument("-j", "--jobs", type=int, default=2, help="cases run at once (default 2)")
+    s.add_argument("--resume", action="store_true",
+                   help="in DIR again: keep the cases done there with the same case, go on from the "
+                        "checkpoints of those cut short (a longer time.t_end too), run the rest")
     s.add_argument("--compare-schemes", action="store_true",
                    help="run the cases on both schemes (collocated/peskin4, staggered/cbs54) into "
                         "DIR/collocated and DIR/staggered, and draw DIR/fig2_compare_schemes.png")

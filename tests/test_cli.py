@@ -1,6 +1,8 @@
 import subprocess
 import sys
 
+import numpy as np
+
 import fsi
 
 
@@ -220,6 +222,30 @@ def test_a_study_of_ones_own_case_files(tmp_path):
     (sw / "study.toml").write_text('cases = "abc"\n')
     damaged = fsi_cli("plot", str(sw))
     assert damaged.returncode == 2 and "cases must be a non-empty list of case names" in damaged.stderr
+
+
+def test_a_study_resumes(tmp_path):
+    """fsi study ... --resume in the same folder: cases cut short go on from their checkpoints (the
+    uninterrupted study's series, bitwise), cases done with the same case are kept, new ones run."""
+    from fsi.io import read_series
+
+    (tmp_path / "a.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=2e-5",
+                                             "--set", "output.fields=false").stdout)
+    study = ["study", "a.toml", "-j", "1", "--vary"]
+    whole = fsi_cli(*study, "solid.E=1e7,4e7", "-o", "whole", cwd=tmp_path)
+    assert whole.returncode == 0, whole.stderr
+    cut = fsi_cli(*study, "solid.E=1e7,4e7", "-o", "cut", "--set", "time.max_steps=2", cwd=tmp_path)
+    assert cut.returncode == 0, cut.stderr
+    on = fsi_cli(*study, "solid.E=1e7,4e7", "-o", "cut", "--set", "time.max_steps=0", "--resume", cwd=tmp_path)
+    assert on.returncode == 0, on.stderr
+    for name in ("a-E=1e7", "a-E=4e7"):
+        a, b = (read_series(tmp_path / d / name / "series.csv") for d in ("whole", "cut"))
+        assert all(np.array_equal(a[k], b[k]) for k in a), name
+        assert "resumed at step 2" in (tmp_path / "cut" / name / "run.log").read_text()
+    more = fsi_cli(*study, "solid.E=1e7,4e7,2e7", "-o", "cut", "--set", "time.max_steps=0", "--resume", cwd=tmp_path)
+    assert more.returncode == 0, more.stderr
+    assert "case a-E=1e7 done before: kept" in more.stdout and "case a-E=4e7 done before: kept" in more.stdout
+    assert "case a-E=2e7 done\n" in more.stdout and "a-E=2e7 " in more.stdout.split("wall (s)")[1]
 
 
 def test_study_quick_draws_both_figures(tmp_path):

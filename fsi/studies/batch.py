@@ -52,17 +52,20 @@ def _unused_options_line(path: Path) -> str:
 
 
 def run_cases(cases: list[cfg.Case], outdir, jobs: int = 2, poll: float = 2.0, echo=print,
-              extra_args=(), before=None) -> list[dict]:
+              extra_args=(), before=None, resume=False) -> list[dict]:
     """Run ``cases``, each in ``outdir/<case name>``; their summaries, in the cases' order."""
-    return run_case_sets({"": cases}, outdir, jobs, poll, echo, extra_args, before)[""]
+    return run_case_sets({"": cases}, outdir, jobs, poll, echo, extra_args, before, resume)[""]
 
 
 def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: float = 2.0,
-                  echo=print, extra_args=(), before=None) -> dict[str, list[dict]]:
+                  echo=print, extra_args=(), before=None, resume=False) -> dict[str, list[dict]]:
     """Run several sets of cases side by side, set ``key``'s in ``outdir/key/<case name>`` (``""``:
     straight in ``outdir``), up to ``jobs`` at once over all sets; the summaries per set.
     ``extra_args`` (command-line words, e.g. the solid's PETSc options) end each case's
-    ``fsi run`` command line; ``before()`` is called once the folder is made, before any case."""
+    ``fsi run`` command line; ``before()`` is called once the folder is made, before any case.
+    ``resume``: a case whose folder holds its summary under the same record is kept as it is; one
+    with a checkpoint goes on from it (``fsi run --resume``, which refuses another case's); the
+    others run afresh."""
     from fsi.runner import time_step
 
     def folder(key, case):  # where a case runs, relative to outdir
@@ -88,11 +91,16 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
             name, case = pending.pop(0)
             d = out / name
             d.mkdir(parents=True, exist_ok=True)
-            (d / "case.toml").write_text(cfg.dumps(case, record=True))
+            record, text = d / "case.toml", cfg.dumps(case, record=True)
+            if resume and (d / "summary.toml").exists() and record.exists() and record.read_text() == text:
+                echo(f"case {name} done before: kept")
+                continue
+            again = resume and (d / "checkpoint.npz").exists()
+            record.write_text(text)
             (d / "summary.toml").unlink(missing_ok=True)  # an earlier study's: not this run's result
-            logf = open(d / "run.log", "w")
-            p = subprocess.Popen([sys.executable, "-m", "fsi", "run", str(d / "case.toml"), "-o", str(d),
-                                  *extra_args],
+            logf = open(d / "run.log", "a" if again else "w")
+            where = ["--resume" if again else "-o", str(d)]
+            p = subprocess.Popen([sys.executable, "-m", "fsi", "run", str(record), *where, *extra_args],
                                  stdout=logf, stderr=subprocess.STDOUT, env=env)
             running[name] = (p, logf)
         for name, (p, logf) in list(running.items()):
