@@ -64,11 +64,11 @@ def _keep_users_case_file(path: Path, out: Path, resume: bool = False):
     text = path.read_text()
     if text.startswith(cfg.RECORD_HEADER):
         return
-    try:
+    try:  # an older fsi's record: exactly its own dump
         if text == cfg.dumps(cfg.load_case(path)):
             return
-    except ConfigError:  # not loadable alone (a path relative to elsewhere): an older record, say
-        return
+    except ConfigError:  # not loadable alone: not known to be fsi's, so kept
+        pass
     fix = "copy it elsewhere and give the copy" if resume else "give another -o folder"
     raise ConfigError(f"{path} is the file the run writes its case record to ({'--resume' if resume else '-o'} "
                       f"{out}), and fsi did not write it: it would be overwritten, your comments with it; {fix}")
@@ -104,7 +104,7 @@ def cmd_study(args):
     sweep.check_user_code(cases)
     out = Path(args.output)
     summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options,
-                                before=lambda: _start_record(out), resume=args.resume)
+                                before=lambda: _start_record(out, "collagen"), resume=args.resume)
     if not summaries:
         print(f"no case finished: see each case's run.log under {out}")
         return 1
@@ -140,29 +140,31 @@ def _own_study(args):
     for f, case in sources:  # the study writes each case's record there
         _keep_users_case_file(Path(f), out / case.name)
     summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options,
-                                before=lambda: _start_record(out, cases), resume=args.resume)
+                                before=lambda: _start_record(out, "cases", cases), resume=args.resume)
     if not summaries:
         print(f"no case finished: see each case's run.log under {out}")
         return 1
     table = batch.summary_table(summaries)
     print(table)
     (out / "summary.txt").write_text(table + "\n")
-    print(f"figure: {plotting.draw_cases_study(out, [c.name for c in cases])}")
+    print(f"figure: {plotting.draw_cases_study(out, [c.name for c in cases])[0]}")
     return 0 if len(summaries) == len(cases) else 1
 
 
-def _start_record(out: Path, cases=None):
-    """What a study's folder says of its kind, written before its cases run (fsi plot reads it):
-    ``cases`` (a study of one's own) its study.toml; None (the collagen study) none, and the
-    other kind's figures go."""
+# Each kind of study's figures in its folder: a study in a folder of another kind removes the
+# other kinds' (fsi plot draws by the kind study.toml names).
+_FIGURES = {"collagen": ("fig2_energy_ratio.png", "fig1_snapshots.png"),
+            "compare-schemes": ("fig2_compare_schemes.png",), "cases": ("fig_energy_ratio.png",)}
+
+
+def _start_record(out: Path, kind: str, cases=()):
+    """DIR/study.toml, written before the cases run (fsi plot reads it): the study's kind (and
+    its cases' names); the figures of other kinds in DIR go."""
     from fsi.studies import sweep
 
-    if cases is None:
-        (out / sweep.RECORD).unlink(missing_ok=True)
-        (out / "fig_energy_ratio.png").unlink(missing_ok=True)
-    else:
-        sweep.write_record(out, cases)
-        for fig in ("fig2_energy_ratio.png", "fig1_snapshots.png", "fig2_compare_schemes.png"):
+    sweep.write_record(out, kind, cases)
+    for other, figures in _FIGURES.items():
+        for fig in figures if other != kind else ():
             (out / fig).unlink(missing_ok=True)
 
 
@@ -175,7 +177,10 @@ def _compare_schemes(args):
     sweep.check_user_code([c for cases in sets.values() for c in cases])
     out = Path(args.output)
     summaries = batch.run_case_sets(sets, out, jobs=args.jobs, extra_args=args.solid_options,
-                                    before=lambda: _start_record(out), resume=args.resume)
+                                    before=lambda: _start_record(out, "compare-schemes"), resume=args.resume)
+    if not any(summaries.values()):
+        print(f"no case finished: see each case's run.log under {out}")
+        return 1
     labels = {s.case: f"{s.case} ({s.molar:.2f} M)" for s in collagen.TABLE1}
     tables = []
     for scheme, kernel in collagen.SCHEMES.items():
@@ -206,10 +211,11 @@ def cmd_plot(args):
         raise FsiError(f"fsi plot {d}: one run's folder; fsi plot draws a study's (the -o of fsi study, with "
                        f"its case folders I..V)")
     try:
-        names = sweep.names(d)
-        if names is not None:  # a study of one's own
-            plotting.draw_cases_study(d, names)
-        elif any((d / scheme).is_dir() for scheme in SCHEMES):  # a --compare-schemes study
+        kind, names = sweep.read_record(d)
+        if kind == "cases":  # a study of one's own
+            path, missing = plotting.draw_cases_study(d, names)
+            print(f"figure: {path}" + (f" (no output yet: {', '.join(missing)})" if missing else ""))
+        elif kind == "compare-schemes" or (kind is None and any((d / scheme).is_dir() for scheme in SCHEMES)):
             for scheme in SCHEMES:
                 if (d / scheme).is_dir():
                     plotting.draw_collagen_study(d / scheme)

@@ -177,6 +177,9 @@ class SolidConfig(_Section):
             value = getattr(self, key)
             _check(not is_reference(value) or os.path.isfile(value.rpartition(":")[0]), s, key, value,
                    "an existing .py file is required (a relative path is from the current folder)")
+            _check(not is_reference(value) or self.kind == "fe", s, key, value,
+                   'your own is for an FE solid (solid.kind = "fe"); a membrane has its solid.stiffness and '
+                   "starts as its solid.semi_axes' ellipse")
         _check(0 <= self.compression < 1, s, "compression", self.compression, "a value in [0, 1) is required")
         _check(0 < self.newton_rtol < 1, s, "newton_rtol", self.newton_rtol,
                "a tolerance in (0, 1): Newton stops when the interior residual is below it times the reaction")

@@ -70,7 +70,9 @@ def check(prefix: str) -> None:
     # count as unread again (unused() asks after the real solver's first solve).
     opts = PETSc.Options()
     for key in _given(prefix):
-        value = opts.getString(key, "")  # not getAll's: it splits a value at its spaces
+        if not opts.hasName(key):  # a piece of a value with spaces, as getAll splits it: no option
+            continue
+        value = opts.getString(key, "")  # not getAll's value, for that reason
         opts.delValue(key)
         opts.setValue(key, value)
 
@@ -91,10 +93,12 @@ def unused(prefix: str) -> list[str]:
         used = ctypes.CDLL(PETSc.__file__).PetscOptionsUsed  # found among the module's libraries
     except (OSError, AttributeError):  # a PETSc that does not export it: nothing to say
         return []
-    unread = []
+    unread, opts = [], PETSc.Options()
     for key in _given(prefix):
         flag = ctypes.c_int(0)  # a PetscBool
-        if used(None, key.encode(), ctypes.byref(flag)) == 0 and not flag.value:
+        # hasName after the flag is read (it marks the option used): is it an option at all, or
+        # a piece of a value with spaces, as getAll splits it?
+        if used(None, key.encode(), ctypes.byref(flag)) == 0 and not flag.value and opts.hasName(key):
             unread.append("-" + key)
     return sorted(unread)
 

@@ -195,9 +195,9 @@ def draw_compare_schemes(outdir):
     plt.close(fig)
 
 
-def draw_cases_study(outdir, names) -> Path:
+def draw_cases_study(outdir, names) -> tuple[Path, list[str]]:
     """fig_energy_ratio.png in ``outdir`` for a study of one's own (fsi.studies.sweep): E(t)/E(0)
-    of each case, and below it each case's area drift."""
+    of each case, and below it each case's area drift; returns it and the cases with no output."""
     out = Path(outdir)
     present = [n for n in names if (out / n / "series.csv").exists()]
     if not present:
@@ -217,13 +217,12 @@ def draw_cases_study(outdir, names) -> Path:
     bottom.ticklabel_format(axis="y", style="plain", useOffset=False)
     top.legend(fontsize=8)
     missing = [n for n in names if n not in present]
-    title = f"{len(present)} cases" if not missing else f"{len(present)} of {len(names)} cases (no output: " \
-        f"{', '.join(missing)})"
+    title = f"{len(present)} cases" if not missing else f"{len(present)} of {len(names)} cases"
     top.set_title(f"{title}, {out.name}", fontsize=11)
     path = out / "fig_energy_ratio.png"
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
-    return path
+    return path, missing
 
 
 def _case_value(folder, section, key):

@@ -134,7 +134,9 @@ def _users_displacement(X, fn):
     where = f"solid.initial: {getattr(fn, '__name__', fn)}(X)"
     try:
         u = np.array(fn(X.copy()), dtype=float)
-    except Exception as e:  # the user's own code: whatever it raised, said in one line
+    except KeyboardInterrupt:
+        raise
+    except BaseException as e:  # the user's own code: whatever it raised (sys.exit too), one line
         raise ConfigError(f"{where} failed: {type(e).__name__}: {e}") from None
     if u.shape != X.shape or not np.all(np.isfinite(u)):
         raise ConfigError(f"{where} must return finite displacements shaped as X, the {X.shape[0]} reference "

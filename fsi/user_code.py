@@ -13,8 +13,8 @@ def is_reference(text) -> bool:
 
 def load(reference: str, where: str):
     """The object ``name`` of the file in ``reference``, the file run as ``python file.py`` would
-    (its folder first on sys.path, so it may import modules beside it; registered in sys.modules,
-    as dataclasses and pickling need); ``where`` (e.g. "solid.material = '...'") starts every
+    (its folder first on sys.path while it runs, so it may import modules beside it; registered
+    in sys.modules, as dataclasses need); ``where`` (e.g. "solid.material = '...'") starts every
     error, each one ConfigError line."""
     import hashlib
     import importlib.util
@@ -27,8 +27,8 @@ def load(reference: str, where: str):
     # file is run afresh each time, so an edited file is what a new run gets.
     key = "fsi_user_" + hashlib.sha256(full.encode()).hexdigest()[:16]
     folder = os.path.dirname(full)
-    if folder not in sys.path:
-        sys.path.insert(0, folder)
+    path_before, modules_before = list(sys.path), set(sys.modules)
+    sys.path.insert(0, folder)
     try:
         spec = importlib.util.spec_from_file_location(key, full)
         module = importlib.util.module_from_spec(spec)
@@ -41,6 +41,14 @@ def load(reference: str, where: str):
         if isinstance(e, OSError) and e.filename == full:
             raise ConfigError(f"{where}: cannot read {path}: {e.strerror or e}") from None
         raise ConfigError(f"{where}: running {path} failed: {type(e).__name__}: {e}") from None
+    finally:
+        # The folder off sys.path again, and the modules beside the file that it imported
+        # forgotten (it keeps them): another file's own 'params.py' is then its own, not this one's.
+        sys.path[:] = path_before
+        for new in set(sys.modules) - modules_before - {key}:
+            origin = getattr(sys.modules[new], "__file__", None)
+            if "." not in new and origin and os.path.dirname(os.path.abspath(origin)) == folder:
+                del sys.modules[new]
     if not hasattr(module, name):
         found = sorted(k for k, v in vars(module).items() if not k.startswith("_") and callable(v))
         raise ConfigError(f"{where}: {path} has no {name!r}" + (f" (it has {', '.join(found)})" if found else ""))

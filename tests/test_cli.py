@@ -1,3 +1,4 @@
+import shutil
 import subprocess
 import sys
 
@@ -74,11 +75,14 @@ def test_solid_petsc_options_pass_through(tmp_path):
     # PETSc ignores what it does not read: said, and the run goes on.
     # -solid_ksp_gmres_restart: for a KSP type the solid's Newton does not use (it is preonly), though
     # the CLI's check of the options (a default SNES) reads it.
-    typo = fsi_cli(*base, "-solid_snes_max_it", "30", "-solid_snes_monitr", "-solid_ksp_gmres_restart", "50")
+    # A value with ' -solid_' in it (a monitor file's name) makes no option of its own.
+    typo = fsi_cli(*base, "-solid_snes_max_it", "30", "-solid_snes_monitr", "-solid_ksp_gmres_restart", "50",
+                   "-solid_snes_monitor", f"ascii:{tmp_path / 'm -solid_x.txt'}")
     assert typo.returncode == 0, typo.stderr
     assert typo.stderr.count("PETSc did not use") == 1, typo.stderr
     assert ("I: PETSc did not use -solid_ksp_gmres_restart -solid_snes_monitr (misspelt, or for a solver type not "
             "in use)") in typo.stderr
+    assert "SNES Function norm" in (tmp_path / "m -solid_x.txt").read_text()
     membrane = fsi_cli(*base, "--set", "solid.kind=membrane", "--set", "time.t_end=0.02", "-solid_snes_monitor")
     assert membrane.returncode == 0, membrane.stderr
     assert ("PETSc did not use -solid_snes_monitor (they are for the FE solid's Newton solver; this solid is a "
@@ -191,7 +195,10 @@ def test_a_study_of_ones_own_case_files(tmp_path):
         assert case["output"]["snapshot_times"] == []
         assert any(line.startswith(name + " ") for line in out.stdout.splitlines()), out.stdout
     (sw / "fig_energy_ratio.png").unlink()
-    assert fsi_cli("plot", str(sw)).returncode == 0 and (sw / "fig_energy_ratio.png").stat().st_size > 10_000
+    shutil.rmtree(sw / "b-E=4e7")  # fsi plot draws what is there, and says what is not
+    plot = fsi_cli("plot", str(sw))
+    assert plot.returncode == 0 and (sw / "fig_energy_ratio.png").stat().st_size > 10_000
+    assert plot.stdout == f"figure: {sw / 'fig_energy_ratio.png'} (no output yet: b-E=4e7)\n", plot.stdout
     for args, message in ((["a.toml", "--quick"], "--quick is for the collagen study"),
                           (["collagen", "a.toml"], "collagen is a study of its own; give it alone"),
                           (["collagen", "--vary", "solid.E=1e7"], "--vary is for a study of your own case files"),
@@ -202,6 +209,7 @@ def test_a_study_of_ones_own_case_files(tmp_path):
                           (["a.toml", "sub/a.toml"], "a study names its cases after their files, and these share a "
                                                      "name; rename one"),
                           (["a.toml", "--vary", "solid.E=1e7,1.0e7"], "the same value more than once (1.0e7, 1e7)"),
+                          (["a.toml", "--vary", "solid.E=1e7,10000000"], "the same value more than once"),
                           (["a.toml", "--vary", "solid.mesh_file=x/y,x_y"], "values that name their cases alike"),
                           (["a.toml", "--set", "solid.E=1e7", "--vary", "solid.E=2e7"], "given by --set and by --vary"),
                           (["a.toml", "--set", "name=x"], "names its cases after their files"),
@@ -212,6 +220,15 @@ def test_a_study_of_ones_own_case_files(tmp_path):
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr, (args, bad.stderr)
         assert not (tmp_path / "bad").exists()
     # A case file of the user's own where the study writes a case's record: refused, kept.
+    # A case's own file that does not even load alone (a relative material path): kept too.
+    own = tmp_path / "own" / "case.toml"
+    own.parent.mkdir()
+    own.write_text("# mine\n" + text.replace('"neo-hookean"', '"lib/nothere.py:psi"'))
+    (tmp_path / "lib").mkdir()
+    (tmp_path / "lib" / "mat.py").write_text("from fsi.solid import NeoHookean\nmade = NeoHookean(E=1e7, nu=0.3)\n")
+    odd = fsi_cli("run", str(own), "-o", "own", "--set", "solid.material=lib/mat.py:made", cwd=tmp_path)
+    assert odd.returncode == 2 and "fsi did not write it" in odd.stderr, odd.stderr
+    assert own.read_text().startswith("# mine")
     mine = sw / "case" / "case.toml"  # named "case" after its file: the record would be itself
     mine.parent.mkdir()
     mine.write_text("# my notes\n" + (tmp_path / "a.toml").read_text())
@@ -219,9 +236,25 @@ def test_a_study_of_ones_own_case_files(tmp_path):
     assert refused.returncode == 2 and "fsi did not write it" in refused.stderr, refused.stderr
     assert mine.read_text().startswith("# my notes")
     # study.toml says what fsi plot draws: damaged, it says so.
-    (sw / "study.toml").write_text('cases = "abc"\n')
+    (sw / "study.toml").write_text('kind = "cases"\ncases = "abc"\n')
     damaged = fsi_cli("plot", str(sw))
     assert damaged.returncode == 2 and "cases must be a non-empty list of case names" in damaged.stderr
+
+
+def test_a_study_says_its_kind_and_clears_other_kinds_figures(tmp_path):
+    """DIR/study.toml names the kind of study there (fsi plot draws by it); a study of one kind in
+    a folder of another removes that kind's figures, not its own."""
+    from fsi import cli, config as cfg
+    from fsi.studies import sweep
+
+    figures = ["fig2_energy_ratio.png", "fig1_snapshots.png", "fig2_compare_schemes.png", "fig_energy_ratio.png"]
+    for kind, kept in (("collagen", figures[:2]), ("compare-schemes", figures[2:3]), ("cases", figures[3:])):
+        for fig in figures:
+            (tmp_path / fig).write_text("old")
+        cases = [cfg.Case(name="x")] if kind == "cases" else []
+        cli._start_record(tmp_path, kind, cases)
+        assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(kept), kind
+        assert sweep.read_record(tmp_path) == (kind, ["x"] if kind == "cases" else [])
 
 
 def test_a_study_resumes(tmp_path):

@@ -126,6 +126,9 @@ def test_a_users_files_are_checked(tmp_path):
                                               r"'file.py:name' \(a function u\(X\) there\)"):
             cfg.case_from_dict({"solid": {"initial": bad}})
     assert cfg.case_from_dict({"solid": {"initial": f"{tmp_path}/mine.py:u"}}).solid.initial.endswith(":u")
+    for key in ("initial", "material"):  # a membrane has neither
+        with pytest.raises(ConfigError, match=rf"^solid.{key} = .* is invalid: your own is for an FE solid"):
+            cfg.case_from_dict({"solid": {"kind": "membrane", key: f"{tmp_path}/mine.py:u"}})
     with pytest.raises(ConfigError, match=r"^solid.initial = '.*nothere.py:u' is invalid: an existing .py file"):
         cfg.case_from_dict({"solid": {"initial": f"{tmp_path}/nothere.py:u"}})
 

@@ -249,6 +249,7 @@ def test_a_users_initial_state_runs_coupled(tmp_path):
                     "def column(X):\n    return X[:, :1]\n"
                     "def nan(X):\n    return X * np.nan\n"
                     "def fails(X):\n    return 1 / 0\n"
+                    "def leaves(X):\n    raise SystemExit(0)\n"
                     "number = 3\n")
     run_case(case, tmp_path / "builtin")
     with_file = lambda name: dataclasses.replace(  # noqa: E731
@@ -274,8 +275,9 @@ def test_a_users_initial_state_runs_coupled(tmp_path):
                                      r"reference boundary points \(\d+, 2\); got shape \(\d+, 1\)$"),
                           ("nan", r"nan\(X\) must return .* with non-finite values$"),
                           ("fails", r"fails\(X\) failed: ZeroDivisionError: division by zero$"),
+                          ("leaves", r"leaves\(X\) failed: SystemExit: 0$"),
                           ("number", r"= '.*mine.py:number': number is int, not a function u\(X\)$"),
-                          ("nope", r"= '.*mine.py:nope': .*mine.py has no 'nope' \(it has column, fails, nan, squeeze\)$")):
+                          ("nope", r"= '.*mine.py:nope': .*mine.py has no 'nope' \(it has column, fails, leaves, nan, squeeze\)$")):
         with pytest.raises(ConfigError, match=r"^solid.initial.*" + message):
             run_case(with_file(name), tmp_path / name)
 

@@ -450,6 +450,15 @@ def test_an_input_passed_again_is_read_anew_and_checked_again_if_reinterpreted()
     f[0, 3, 4] = np.nan
     with pytest.raises(ValueError, match=r"^f must be finite"):
         ns.step(v, f, 0.01)
+    # The same object, shape and strides, its memory moved (resize without the reference check):
+    # read where it is now.
+    f[0, 3, 4] = 0.0
+    ns.step(v, f, 0.01)
+    values = v.copy() * 0.5
+    v.resize((2, 16, 160), refcheck=False)
+    v.resize((2, 16, 16), refcheck=False)
+    v[...] = values
+    assert np.array_equal(ns.step(v, f, 0.01)[1], fresh.step(values, f.copy(), 0.01)[1])
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)

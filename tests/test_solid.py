@@ -412,6 +412,21 @@ def test_a_material_from_a_users_file(tmp_path):
     with pytest.raises(ConfigError, match=r"^solid.material = '.*mine.py:Fails': Fails\(\*\*\{'E': 2.0, 'nu': 0.3\}\) "
                                           r"failed: ValueError: no$"):
         make_material(f"{tmp_path}/mine.py:Fails", E=2.0, nu=0.3)
+    (tmp_path / "only_e.py").write_text("from fsi.solid import NeoHookean\n"
+                                        "class OnlyE(NeoHookean):\n    def __init__(self, E):\n"
+                                        "        super().__init__(E=E, nu=0.25)\n")
+    assert make_material(f"{tmp_path}/only_e.py:OnlyE", E=2.0, nu=0.3).mu == NeoHookean(E=2.0, nu=0.25).mu
+    # Two files' own helpers of one name: each file gets its own (and sys.path is as it was).
+    import sys
+
+    path = list(sys.path)
+    for k, shear in ((1, 3.0), (2, 5.0)):
+        (tmp_path / f"p{k}").mkdir()
+        (tmp_path / f"p{k}" / "params.py").write_text(f"MU = {shear}\n")
+        (tmp_path / f"p{k}" / "mat.py").write_text("from params import MU\nfrom fsi.solid import NeoHookean\n"
+                                                   "made = NeoHookean(mu=MU, kappa=10.0)\n")
+    assert [make_material(f"{tmp_path}/p{k}/mat.py:made").mu for k in (1, 2)] == [3.0, 5.0]
+    assert sys.path == path
     (tmp_path / "leaves.py").write_text("import sys\nsys.exit(3)\n")
     with pytest.raises(ConfigError, match=r"running .*leaves.py failed: SystemExit: 3$"):
         make_material(f"{tmp_path}/leaves.py:psi", E=2.0, nu=0.3)

@@ -205,10 +205,11 @@ class NavierStokes(_Stepper):
     def _input(self, slot, name, x, private):
         """(array, address) of input x as the step reads it (_readable). A loop passes the same
         arrays every step: the last one read in place is remembered (and held, so its memory
-        stays put), and is then known by three attribute checks instead of _readable's numpy
+        stays put), and is then known by a few attribute checks instead of _readable's numpy
         calls, which, run on caches the step's passes flushed, took 3% of a 2D n = 256 step."""
         seen = self._seen[slot]
-        if seen is not None and x is seen[0] and (x.shape, x.strides) == seen[1] and x.dtype is seen[2]:
+        if (seen is not None and x is seen[0] and (x.shape, x.strides) == seen[1] and x.dtype is seen[2]
+                and x.ctypes.data == seen[3]):  # the same memory too (resize(refcheck=False) moves it)
             return x, seen[3]
         y = self._readable(name, x, private)
         address = y.ctypes.data

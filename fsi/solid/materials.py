@@ -208,15 +208,14 @@ def _material_from_file(spec, params):
     if isinstance(obj, type) and issubclass(obj, Material):
         import inspect
 
-        try:  # with the case's E and nu if it takes them, as the built-ins do; else bare
-            takes = inspect.signature(obj).bind_partial(**params) and True
-        except TypeError:
-            takes = False
+        # With those of the case's E and nu it takes, as the built-ins take both.
+        sig = inspect.signature(obj).parameters
+        anything = any(p.kind is p.VAR_KEYWORD for p in sig.values())
+        given = {k: v for k, v in params.items() if anything or k in sig}
         try:
-            return obj(**params) if takes else obj()
+            return obj(**given)
         except Exception as e:  # the user's own code: whatever it raised, one line
-            call = f"{name}(**{params})" if takes else f"{name}()"
-            raise ConfigError(f"{where}: {call} failed: {type(e).__name__}: {e}") from None
+            raise ConfigError(f"{where}: {name}(**{given}) failed: {type(e).__name__}: {e}") from None
     if callable(obj) and not isinstance(obj, type):
         return Material(psi=obj, name=name)
     raise ConfigError(f"{where}: {name} is {type(obj).__name__}, not a function psi(F) or a Material")

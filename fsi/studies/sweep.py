@@ -8,6 +8,7 @@ for ``fsi plot``.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import tomllib
 from pathlib import Path
@@ -38,7 +39,11 @@ def parse_vary(text: str) -> tuple[str, list[str]]:
     if not eq or key.count(".") != 1 or not all(key.split(".")):
         raise ConfigError(f"--vary {text!r}: expected section.key=value1,value2,...")
     values = _split_values(text, raw)
-    parsed = [repr(cfg.parse_override(f"{key}={v}")[1]) for v in values]
+    def same(v):  # a value as the case takes it: 1e7 and 10000000 alike
+        x = cfg.parse_override(f"{key}={v}")[1]
+        return repr(float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) else x)
+
+    parsed = [same(v) for v in values]
     twice = sorted({v for v, p in zip(values, parsed) if parsed.count(p) > 1})
     if twice:
         raise ConfigError(f"--vary {text!r}: the same value more than once ({', '.join(twice)})")
@@ -46,8 +51,12 @@ def parse_vary(text: str) -> tuple[str, list[str]]:
 
 
 def _tag(key: str, value: str) -> str:
-    """A value's part of a case name: ``E=1e7`` (quotes dropped, '/' made '_': a folder name)."""
-    return (key.split(".")[1] + "=" + value.strip("\"'")).replace("/", "_")
+    """A value's part of a case name: ``E=1e7`` (quotes dropped, '/' made '_': a folder name; a
+    value over 32 characters shortened to its end and a hash of it)."""
+    text = value.strip("\"'")
+    if len(text) > 32:
+        text = f"~{text[-16:]}-{hashlib.sha256(text.encode()).hexdigest()[:8]}"
+    return (key.split(".")[1] + "=" + text).replace("/", "_")
 
 
 def cases(files, overrides=(), vary=()) -> list[tuple[str, cfg.Case]]:
@@ -103,18 +112,25 @@ def check_user_code(study_cases) -> None:
                 initial_state(case)
 
 
-def write_record(outdir, study_cases) -> None:
-    """DIR/study.toml: the cases' names, in order (what fsi plot draws)."""
+KINDS = ("collagen", "compare-schemes", "cases")
+
+
+def write_record(outdir, kind, study_cases=()) -> None:
+    """DIR/study.toml: the study's kind (``KINDS``) and, for a study of one's own ("cases"), its
+    cases' names in order (what fsi plot draws)."""
     names = ", ".join(cfg._toml_value(c.name) for c in study_cases)
-    (Path(outdir) / RECORD).write_text(f'kind = "cases"\ncases = [{names}]\n')
+    (Path(outdir) / RECORD).write_text(f'kind = "{kind}"\n' + (f"cases = [{names}]\n" if kind == "cases" else ""))
 
 
-def names(outdir) -> list[str] | None:
-    """The case names of the study in ``outdir`` (None: not a study of one's own)."""
+def read_record(outdir) -> tuple[str | None, list[str]]:
+    """(kind, case names) of the study in ``outdir`` (kind None: no study.toml, an older fsi's)."""
     f = Path(outdir) / RECORD
     if not f.exists():
-        return None
-    cases_ = tomllib.loads(f.read_text()).get("cases")
-    if not (isinstance(cases_, list) and cases_ and all(isinstance(n, str) for n in cases_)):
+        return None, []
+    record = tomllib.loads(f.read_text())
+    kind, cases_ = record.get("kind"), record.get("cases", [])
+    if kind not in KINDS:
+        raise ConfigError(f"{f}: kind must be one of {KINDS}, got {kind!r}")
+    if kind == "cases" and not (isinstance(cases_, list) and cases_ and all(isinstance(n, str) for n in cases_)):
         raise ConfigError(f"{f}: cases must be a non-empty list of case names, got {cases_!r}")
-    return cases_
+    return kind, cases_
