@@ -257,6 +257,22 @@ def test_a_study_says_its_kind_and_clears_other_kinds_figures(tmp_path):
         assert sweep.read_record(tmp_path) == (kind, ["x"] if kind == "cases" else [])
 
 
+def test_a_studys_long_values_are_shortened_in_names(tmp_path):
+    """A --vary value over 32 characters (a deep path) names its case by its end and a hash."""
+    from fsi import config as cfg
+    from fsi.studies import sweep
+
+    deep = tmp_path / ("d" * 120) / ("e" * 60)
+    deep.mkdir(parents=True)
+    for k in (1, 2):
+        (deep / f"m{k}.py").write_text("")
+    (tmp_path / "a.toml").write_text(cfg.dumps(cfg.Case()))
+    made = sweep.cases([str(tmp_path / "a.toml")], (), [f"solid.material={deep}/m1.py:psi,{deep}/m2.py:psi"])
+    names = [case.name for _, case in made]
+    assert len(set(names)) == 2 and all(len(n.encode()) <= 60 and n.startswith("a-material=~") for n in names), names
+    assert [case.solid.material for _, case in made] == [f"{deep}/m1.py:psi", f"{deep}/m2.py:psi"]
+
+
 def test_a_study_resumes(tmp_path):
     """fsi study ... --resume in the same folder: cases cut short go on from their checkpoints (the
     uninterrupted study's series, bitwise), cases done with the same case are kept, new ones run."""
