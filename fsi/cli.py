@@ -106,8 +106,7 @@ def cmd_study(args):
     summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options,
                                 before=lambda: _start_record(out, "collagen"), resume=args.resume)
     if not summaries:
-        print(f"no case finished: see each case's run.log under {out}")
-        return 1
+        return _none_finished(out)
     labels = {s.case: f"{s.case} ({s.molar:.2f} M)" for s in collagen.TABLE1}
     table = batch.summary_table(summaries, labels)
     print(table)
@@ -142,13 +141,18 @@ def _own_study(args):
     summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options,
                                 before=lambda: _start_record(out, "cases", cases), resume=args.resume)
     if not summaries:
-        print(f"no case finished: see each case's run.log under {out}")
-        return 1
+        return _none_finished(out)
     table = batch.summary_table(summaries)
     print(table)
     (out / "summary.txt").write_text(table + "\n")
     print(f"figure: {plotting.draw_cases_study(out, [c.name for c in cases])[0]}")
     return 0 if len(summaries) == len(cases) else 1
+
+
+def _none_finished(out: Path) -> int:
+    """A study of which no case finished: no table, no figure (exit 1, as for a failed case)."""
+    print(f"no case finished: see each case's run.log under {out}")
+    return 1
 
 
 # Each kind of study's figures in its folder: a study in a folder of another kind removes the
@@ -179,8 +183,7 @@ def _compare_schemes(args):
     summaries = batch.run_case_sets(sets, out, jobs=args.jobs, extra_args=args.solid_options,
                                     before=lambda: _start_record(out, "compare-schemes"), resume=args.resume)
     if not any(summaries.values()):
-        print(f"no case finished: see each case's run.log under {out}")
-        return 1
+        return _none_finished(out)
     labels = {s.case: f"{s.case} ({s.molar:.2f} M)" for s in collagen.TABLE1}
     tables = []
     for scheme, kernel in collagen.SCHEMES.items():
