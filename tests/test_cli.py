@@ -301,7 +301,7 @@ def test_study_quick_draws_both_figures(tmp_path):
     # The solid's PETSc options reach every case, a value with a space intact (a monitor file).
     monitor = tmp_path / "a folder" / "monitor.txt"
     monitor.parent.mkdir()
-    # A study of one's own was here: its record and figure go (fsi plot then draws these cases).
+    # A study of one's own was here: its record is this study's now, its figure goes.
     (tmp_path / "study.toml").write_text('kind = "cases"\ncases = ["I"]\n')
     (tmp_path / "fig_energy_ratio.png").write_text("old")
     out = fsi_cli("study", "collagen", "--quick", "-o", str(tmp_path), "--set", "fluid.n=32",
@@ -317,7 +317,8 @@ def test_study_quick_draws_both_figures(tmp_path):
     assert "nan" not in out.stdout and "under two periods" in out.stdout, out.stdout
     for fig in ("fig2_energy_ratio.png", "fig1_snapshots.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
-    assert not (tmp_path / "study.toml").exists() and not (tmp_path / "fig_energy_ratio.png").exists()
+    assert (tmp_path / "study.toml").read_text() == 'kind = "collagen"\n'
+    assert not (tmp_path / "fig_energy_ratio.png").exists()
     (tmp_path / "fig1_snapshots.png").unlink()
     assert fsi_cli("plot", str(tmp_path)).returncode == 0
     assert (tmp_path / "fig1_snapshots.png").exists()
