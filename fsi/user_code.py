@@ -17,9 +17,9 @@ def load(reference: str, where: str):
     in sys.modules, as dataclasses need); ``where`` (e.g. "solid.material = '...'") starts every
     error, each one ConfigError line."""
     import hashlib
-    import importlib.util
     import os
     import sys
+    import types
 
     path, _, name = str(reference).rpartition(":")
     full = os.path.abspath(path)
@@ -30,10 +30,14 @@ def load(reference: str, where: str):
     path_before, modules_before = list(sys.path), set(sys.modules)
     sys.path.insert(0, folder)
     try:
-        spec = importlib.util.spec_from_file_location(key, full)
-        module = importlib.util.module_from_spec(spec)
+        # Compiled from the source each time, not through a __pycache__ (none left in the user's
+        # folder, and none stale: an edit within the same second and size would not be seen).
+        with open(full, "rb") as fh:
+            code = compile(fh.read(), full, "exec")
+        module = types.ModuleType(key)
+        module.__file__ = full
         sys.modules[key] = module
-        spec.loader.exec_module(module)
+        exec(code, module.__dict__)
     except BaseException as e:  # the user's own code: whatever it raised (sys.exit too), one line
         sys.modules.pop(key, None)
         if isinstance(e, KeyboardInterrupt):
