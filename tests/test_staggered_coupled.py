@@ -23,7 +23,7 @@ STAGGERED_KERNEL = "cbs54"  # the study's choice (fsi.studies.collagen.SCHEMES)
 
 
 def case(n=64, t_end=0.3e-3, scheme="staggered", kernel=None, name="I", snapshots=(), sample_spacing=None,
-         **solid):
+         max_marker_gap=None, **solid):
     """Collagen case ``name`` on the given scheme (kernel: peskin4 collocated, cbs54 staggered)."""
     kernel = kernel or (STAGGERED_KERNEL if scheme == "staggered" else "peskin4")
     data = collagen.case_data(next(s for s in collagen.TABLE1 if s.case == name))
@@ -31,6 +31,8 @@ def case(n=64, t_end=0.3e-3, scheme="staggered", kernel=None, name="I", snapshot
     data["ib"]["kernel"] = kernel
     if sample_spacing is not None:
         data["ib"]["sample_spacing"] = sample_spacing
+    if max_marker_gap is not None:
+        data["ib"]["max_marker_gap"] = max_marker_gap
     data["solid"].update(solid)
     data["time"]["t_end"] = t_end
     data["output"] = {"fields": False, "snapshot_times": list(snapshots), "checkpoint_every": 0}
@@ -145,7 +147,9 @@ def test_seed_area_drift_1ms(tmp_path_factory):
     on them. Without it the drift grew with n (measured 0.038 / 0.055%), which the test prints
     for the record."""
     d = {n: float(np.max(np.abs(run_to_end(tmp_path_factory, n, 1e-3)[0]["area_drift"]))) for n in (64, 128)}
-    bare = {n: drift(tmp_path_factory, n=n, t_end=1e-3, sample_spacing=0.0) for n in (64, 128)}
+    # Without sampling the markers are the only bridge points, and the leak guard's 1 h stops
+    # the run at n = 128 (a pair 1.02 h apart at step 35): these runs, for the record, allow 2 h.
+    bare = {n: drift(tmp_path_factory, n=n, t_end=1e-3, sample_spacing=0.0, max_marker_gap=2.0) for n in (64, 128)}
     col = float(np.max(np.abs(run_to_end(tmp_path_factory, 128, 1e-3, scheme="collocated")[0]["area_drift"])))
     text = (f"seed case I, 1 ms, max |area drift| staggered/{STAGGERED_KERNEL}: n = 64 {d[64] * 100:.4f}%, "
             f"n = 128 {d[128] * 100:.4f}% (without facet sampling {bare[64] * 100:.4f}% / {bare[128] * 100:.4f}%); "
