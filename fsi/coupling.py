@@ -109,9 +109,12 @@ class CoupledSolver:
                                    f"(max |F| = {np.max(np.abs(F)):.3e}; the fluid says: {e})") from e
         # Substep 2 for the markers: X^{n+1} = X^n + dt U(v^{n+1/2}, X^{n+1/2}).
         U_half = markers_half.interpolate(v_half)
-        power_fluid, kinetic, dissipation, max_speed = ns.energetics(v_half, f)  # global, all ranks
+        # Overflow here is caught by the run's check, which names the step: no numpy warning first.
+        with np.errstate(over="ignore", invalid="ignore"):
+            power_fluid, kinetic, dissipation, max_speed = ns.energetics(v_half, f)  # global, all ranks
+            power_structure = float(np.sum(F * U_half))
         report = StepReport(
-            power_structure=float(np.sum(F * U_half)),
+            power_structure=power_structure,
             power_fluid=power_fluid,
             dissipation=dissipation,
             kinetic=kinetic,

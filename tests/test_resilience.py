@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -290,7 +291,9 @@ def test_guard_dt_far_too_large_membrane(tmp_path):
 def test_guard_non_finite(tmp_path):
     # Springs so stiff that the force spread onto the grid overflows.
     case = membrane_case("solid.stiffness=1e306", "time.dt=1e-3", "time.t_end=0.01")
-    msg, step, dt = guard_error(tmp_path, case, InstabilityError)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # the error alone, no numpy overflow warning
+        msg, step, dt = guard_error(tmp_path, case, InstabilityError)
     assert "no longer finite" in msg and step == 0
 
 
