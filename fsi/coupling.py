@@ -101,7 +101,8 @@ class CoupledSolver:
         # The structure at X^{n+1/2}: one solve serves both fluid substeps.
         F = self.structure.forces(X_half)
         markers_half = self._bridge(X_half)
-        f = markers_half.spread(F, out=self._f)  # = -sum_a F_a delta_h(x - X_a)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow: the fluid's check below names it
+            f = markers_half.spread(F, out=self._f)  # = -sum_a F_a delta_h(x - X_a)
         try:
             v_half, v_new = ns.step(self.v, f, dt)
         except NonFiniteInput as e:  # v is finite (the run's checks): the forces overflowed

@@ -626,7 +626,8 @@ def test_a_resumed_runs_wall_time_counts_its_earlier_parts(tmp_path):
 def test_non_finite_forces_stop_with_step_time_and_checkpoint(tmp_path):
     # Springs so stiff that the forces themselves overflow (1e306 overflows only on the grid).
     case = membrane_case("solid.stiffness=1e308", "time.dt=1e-3", "time.t_end=0.01")
-    with pytest.raises(InstabilityError) as err:
+    with pytest.raises(InstabilityError) as err, warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # the error alone, no numpy overflow warning
         run_case(case, tmp_path)
     msg = str(err.value)
     assert "step 1, t = 5.000000e-04 s" in msg and "force density spread from the boundary forces is not finite" in msg and "try time.dt" in msg
