@@ -38,6 +38,7 @@ security=${TRIXIE_SECURITY_MIRROR:-$(apt_uris | grep -E '/debian-security/?$' | 
 if [ ! -f "$root/.fsi-root" ]; then
   echo "trixie.sh: building a Debian 13 root at $root from $mirror"
   rm -rf "$root.partial"
+  command -v debootstrap >/dev/null || { apt-get update -qq && apt-get install -y -qq debootstrap; }
   debootstrap --variant=minbase --include=ca-certificates,make,bash \
     trixie "$root.partial" "$mirror"
   {
