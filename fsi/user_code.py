@@ -11,6 +11,18 @@ def is_reference(text) -> bool:
     return bool(colon) and path.endswith(".py") and name.isidentifier()
 
 
+def _beside(module, folder) -> bool:
+    """Whether ``module`` is ``folder/name.py`` or the package ``folder/name/``."""
+    import os
+
+    origin = getattr(module, "__file__", None)
+    if not origin:  # a namespace package: its search path
+        return any(os.path.dirname(os.path.abspath(p)) == folder for p in getattr(module, "__path__", ()))
+    origin = os.path.abspath(origin)
+    parent = os.path.dirname(origin)
+    return (os.path.dirname(parent) if os.path.basename(origin) == "__init__.py" else parent) == folder
+
+
 def load(reference: str, where: str):
     """The object ``name`` of the file in ``reference``, the file run as ``python file.py`` would
     (its folder first on sys.path while it runs, so it may import modules beside it; registered
@@ -46,12 +58,14 @@ def load(reference: str, where: str):
             raise ConfigError(f"{where}: cannot read {path}: {e.strerror or e}") from None
         raise ConfigError(f"{where}: running {path} failed: {type(e).__name__}: {e}") from None
     finally:
-        # The folder off sys.path again, and the modules beside the file that it imported
-        # forgotten (it keeps them): another file's own 'params.py' is then its own, not this one's.
+        # The folder off sys.path again, and the modules and packages beside the file that it
+        # imported forgotten (it keeps them): another file's own 'params.py' or 'params/' is then
+        # its own, not this one's. Only those: a library imported first here stays imported.
         sys.path[:] = path_before
-        for new in set(sys.modules) - modules_before - {key}:
-            origin = getattr(sys.modules[new], "__file__", None)
-            if "." not in new and origin and os.path.dirname(os.path.abspath(origin)) == folder:
+        added = set(sys.modules) - modules_before - {key}
+        beside = {new for new in added if "." not in new and _beside(sys.modules[new], folder)}
+        for new in added:
+            if new.partition(".")[0] in beside:
                 del sys.modules[new]
     if not hasattr(module, name):
         found = sorted(k for k, v in vars(module).items() if not k.startswith("_") and callable(v))

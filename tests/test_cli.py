@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import fsi
 
@@ -141,6 +142,18 @@ def test_a_users_case_file_is_not_overwritten(tmp_path):
     longer = fsi_cli("run", str(record), "-o", str(tmp_path / "run"), "--set", "time.t_end=2e-5")
     assert longer.returncode == 0, longer.stderr
     assert "t_end = 2e-05" in record.read_text()
+    # An older fsi's record (exactly its own dump, no header) may be rewritten too; with a
+    # comment of the user's it is theirs.
+    from fsi import cli, config as cfg
+    from fsi.errors import ConfigError
+
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "case.toml").write_text(cfg.dumps(cfg.Case()))
+    cli._keep_users_case_file(old / "case.toml", old)
+    (old / "case.toml").write_text("# mine\n" + cfg.dumps(cfg.Case()))
+    with pytest.raises(ConfigError, match="fsi did not write it"):
+        cli._keep_users_case_file(old / "case.toml", old)
 
 
 def test_a_run_with_a_users_file_resumes_from_elsewhere(tmp_path):
@@ -215,7 +228,9 @@ def test_a_study_of_ones_own_case_files(tmp_path):
                           (["a.toml", "--set", "name=x"], "names its cases after their files"),
                           (["colagen"], "fsi study colagen: neither the collagen study nor a case file"),
                           (["a.toml", "--set", "solid.material=raises.py:psi", "--vary", "solid.E=1e7,2e7"],
-                           "solid.material = 'raises.py:psi': running raises.py failed: ValueError: math domain error")):
+                           "solid.material = 'raises.py:psi': running raises.py failed: ValueError: math domain error"),
+                          (["a.toml", "--set", "solid.initial=raises.py:u", "--vary", "solid.E=1e7,2e7"],
+                           "solid.initial = 'raises.py:u': running raises.py failed: ValueError: math domain error")):
         bad = fsi_cli("study", *args, "-o", "bad", cwd=tmp_path)
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr, (args, bad.stderr)
         assert not (tmp_path / "bad").exists()
@@ -273,6 +288,23 @@ def test_a_studys_long_values_are_shortened_in_names(tmp_path):
     assert [case.solid.material for _, case in made] == [f"{deep}/m1.py:psi", f"{deep}/m2.py:psi"]
 
 
+def test_a_studys_values_and_names_by_their_rules(tmp_path):
+    """--vary splits at the commas outside brackets (an array is one value); a value of 32
+    characters names its case whole, one of 33 by its end and a hash; quotes are no part of a
+    name."""
+    from fsi import config as cfg
+    from fsi.studies import sweep
+
+    assert sweep.parse_vary("solid.centre=[0.5,0.5], [0.4,0.6]") == ("solid.centre", ["[0.5,0.5]", "[0.4,0.6]"])
+    assert sweep._tag("solid.material", "x" * 32) == "material=" + "x" * 32
+    assert sweep._tag("solid.material", "x" * 33).startswith("material=~" + "x" * 16 + "-")
+    (tmp_path / "a.toml").write_text(cfg.dumps(cfg.Case()))
+    made = sweep.cases([str(tmp_path / "a.toml")], (), ['solid.initial="seed","ellipse"'])
+    assert [(c.name, c.solid.initial) for _, c in made] == [("a-initial=seed", "seed"), ("a-initial=ellipse", "ellipse")]
+    made = sweep.cases([str(tmp_path / "a.toml")], (), ["solid.centre=[0.5,0.5],[0.45,0.5]"])
+    assert [c.solid.centre for _, c in made] == [(0.5, 0.5), (0.45, 0.5)]
+
+
 def test_a_study_resumes(tmp_path):
     """fsi study ... --resume in the same folder: cases cut short go on from their checkpoints (the
     uninterrupted study's series, bitwise), cases done with the same case are kept, new ones run."""
@@ -290,11 +322,15 @@ def test_a_study_resumes(tmp_path):
     for name in ("a-E=1e7", "a-E=4e7"):
         a, b = (read_series(tmp_path / d / name / "series.csv") for d in ("whole", "cut"))
         assert all(np.array_equal(a[k], b[k]) for k in a), name
-        assert "resumed at step 2" in (tmp_path / "cut" / name / "run.log").read_text()
+        log = (tmp_path / "cut" / name / "run.log").read_text()  # the first part's log kept, the resume's after it
+        assert "'steps': 2," in log.split("resumed at step 2")[0], log
     more = fsi_cli(*study, "solid.E=1e7,4e7,2e7", "-o", "cut", "--set", "time.max_steps=0", "--resume", cwd=tmp_path)
     assert more.returncode == 0, more.stderr
     assert "case a-E=1e7 done before: kept" in more.stdout and "case a-E=4e7 done before: kept" in more.stdout
     assert "case a-E=2e7 done\n" in more.stdout and "a-E=2e7 " in more.stdout.split("wall (s)")[1]
+    again = fsi_cli(*study, "solid.E=1e7,4e7", "-o", "cut", cwd=tmp_path)  # no --resume: every case afresh
+    assert again.returncode == 0 and "done before" not in again.stdout and again.stdout.count(" done\n") == 2, again.stdout
+    assert "resumed" not in (tmp_path / "cut" / "a-E=1e7" / "run.log").read_text()
 
 
 def test_study_quick_draws_both_figures(tmp_path):

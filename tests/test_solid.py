@@ -241,6 +241,17 @@ def test_predictor_extrapolates_smooth_paths(reuse):
     assert extrapolated[-1] <= 0.01 * tangent[-1], (extrapolated, tangent)
 
 
+def test_predictor_rows_extrapolate_polynomials_exactly():
+    """Row k of the predictor's table takes the last k + 1 values of a path to its next value:
+    exact for every polynomial of degree <= k, not for degree k + 1 (row k is order k's)."""
+    for k, row in enumerate(QuasiStaticSolid._EXTRAPOLATE):
+        assert len(row) == k + 1
+        past = -np.arange(1.0, k + 2)  # the last values at steps -1, -2, ...; the next at 0
+        for degree in range(k + 2):
+            next_value = sum(c * t**degree for c, t in zip(row, past))
+            assert (next_value == 0.0 ** degree) == (degree <= k), (k, degree, next_value)
+
+
 def test_predictor_on_a_straight_path():
     """Boundary values moving along a straight line: every extrapolation order of at least 1
     hits them to round-off, and the predictor takes the highest (the interior's path is not
