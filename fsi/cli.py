@@ -11,7 +11,7 @@ from pathlib import Path
 
 import fsi
 from fsi import petsc_options
-from fsi.errors import FsiError
+from fsi.errors import FsiError, Interrupted
 
 
 def _rank():
@@ -35,8 +35,6 @@ def _setup_logging():
 def cmd_run(args):
     from fsi import config as cfg
     from fsi.runner import run_case
-
-    from fsi.runner import Interrupted
 
     case = cfg.load_case(args.case, args.set)
     _keep_users_case_file(Path(args.case), Path(args.resume or args.output), bool(args.resume))
@@ -373,6 +371,9 @@ def main(argv=None) -> int:
         if solid_options:
             petsc_options.check("solid_")  # a refused option is said now, before any set-up
         return args.func(args)
+    except Interrupted as e:  # a study stopped by a signal, its cases with checkpoints
+        print(f"fsi: {e}", file=sys.stderr)
+        return e.status
     except FsiError as e:
         if agree is not None:
             agree(e)

@@ -1,5 +1,10 @@
 """The project's error types: one family, so a caller can catch ``FsiError``."""
 
+import signal
+
+# A run or study stopped by a signal exits as the shell would report it (128 + the signal).
+EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
 
 class FsiError(Exception):
     """Base of every error fsi raises on purpose."""
@@ -15,3 +20,11 @@ class SolidSolveError(FsiError, RuntimeError):
 
 class InstabilityError(FsiError, RuntimeError):
     """A coupled run went unstable; the message names step, time, quantity, a suggested dt."""
+
+
+class Interrupted(FsiError):
+    """SIGINT or SIGTERM arrived: the run stopped after a whole step, with a checkpoint."""
+
+    def __init__(self, message, status):
+        super().__init__(message)
+        self.status = status

@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 from fsi import checkpoint, petsc_options
 from fsi import config as cfg
 from fsi.coupling import CoupledSolver
-from fsi.errors import ConfigError, FsiError, InstabilityError, SolidSolveError
+from fsi.errors import EXIT_STATUS, ConfigError, FsiError, InstabilityError, Interrupted, SolidSolveError
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import (PVDCollection, SeriesWriter, make_folder, oscillation_period, read_series, save_snapshot,
                     write_curve, write_vti)
@@ -35,17 +35,6 @@ log = logging.getLogger("fsi")
 
 COLUMNS = ["step", "t", "strain_energy", "energy_ratio", "kinetic_energy", "dissipated", "budget_error",
            "area", "area_drift", "max_speed", "shape", "marker_gap", "newton_iterations", "power_structure", "power_fluid"]
-
-EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
-
-
-class Interrupted(FsiError):
-    """SIGINT or SIGTERM arrived: the run stopped after a whole step, with a checkpoint."""
-
-    def __init__(self, message, status):
-        super().__init__(message)
-        self.status = status
-
 
 # The auto dt's kernel factor, per (fluid.scheme, ib.kernel): measured (see stable_dt).
 KERNEL_DT_FACTOR = {
@@ -723,7 +712,8 @@ class Run:
                 signal.signal(sig, h)
             if self.rank == 0:
                 self.series.close()
-        progress.update(s.step_index, s.t, t_start, ratio, force=True)
+        # The series' last E/E0: also when this part took no step (a resume already at its end).
+        progress.update(s.step_index, s.t, t_start, summary["ratio_end"] if summary else ratio, force=True)
         return summary
 
     def _summary(self) -> dict:

@@ -1,6 +1,7 @@
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -176,6 +177,18 @@ def test_a_run_with_a_users_file_resumes_from_elsewhere(tmp_path):
     assert "resumed at step 2" in again.stderr and len(read_series(work / "out" / "series.csv")["t"]) > 3
 
 
+def test_a_resume_with_no_step_left_reports_the_last_ratio(tmp_path):
+    """A resume already at its time.max_steps takes no step: its progress line gives the series'
+    last E/E0, not nan."""
+    (tmp_path / "a.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=2e-5",
+                                             "--set", "output.fields=false").stdout)
+    first = fsi_cli("run", "a.toml", "-o", "r", "--set", "time.max_steps=2", cwd=tmp_path)
+    again = fsi_cli("run", "r/case.toml", "--resume", "r", "--set", "time.max_steps=2", cwd=tmp_path)
+    assert first.returncode == 0 and again.returncode == 0, again.stderr
+    ratio = [ln.split("E/E0=")[1].split()[0] for ln in first.stderr.splitlines() if "step 2 t=" in ln][-1]
+    assert "step 2 t=" in again.stderr and f"E/E0={ratio} " in again.stderr and "nan" not in again.stderr.split("summary")[0]
+
+
 def test_bad_case_fails_before_running(tmp_path):
     case = tmp_path / "c.toml"
     case.write_text('[solid]\nE = -1.0\n')
@@ -331,6 +344,41 @@ def test_a_study_resumes(tmp_path):
     again = fsi_cli(*study, "solid.E=1e7,4e7", "-o", "cut", cwd=tmp_path)  # no --resume: every case afresh
     assert again.returncode == 0 and "done before" not in again.stdout and again.stdout.count(" done\n") == 2, again.stdout
     assert "resumed" not in (tmp_path / "cut" / "a-E=1e7" / "run.log").read_text()
+
+
+def test_a_study_stopped_by_a_signal_stops_its_cases(tmp_path):
+    """SIGTERM to the study's process alone (kill PID) reaches its running cases: each stops after
+    a whole step with a checkpoint, none runs on orphaned, and the study exits 143 saying how to
+    go on."""
+    import signal
+    import time
+
+    (tmp_path / "a.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=0.05",
+                                             "--set", "output.fields=false").stdout)
+    study = subprocess.Popen([sys.executable, "-m", "fsi", "study", "a.toml", "--vary", "solid.E=1e7,4e7", "-j", "2",
+                              "-o", str(tmp_path / "st")], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+    logs = [tmp_path / "st" / name / "run.log" for name in ("a-E=1e7", "a-E=4e7")]
+    deadline = time.monotonic() + 120
+    while not all(f.exists() and " dt=" in f.read_text() for f in logs):  # both cases stepping
+        assert study.poll() is None and time.monotonic() < deadline, study.communicate()
+        time.sleep(0.2)
+    time.sleep(1.0)
+    study.send_signal(signal.SIGTERM)
+    stdout, stderr = study.communicate(timeout=120)
+    assert study.returncode == 143, (stdout, stderr)
+    assert "study stopped by SIGTERM" in stderr and "with --resume goes on" in stderr, stderr
+    for log in logs:
+        assert "stopped by SIGTERM after step" in log.read_text() and (log.parent / "checkpoint.npz").exists()
+        assert f"case {log.parent.name} stopped: " in stdout, stdout
+
+    def cmdline(proc):
+        try:
+            return (proc / "cmdline").read_bytes().decode(errors="replace")
+        except OSError:  # gone meanwhile
+            return ""
+
+    assert not [p for p in Path("/proc").iterdir() if p.name.isdigit() and str(tmp_path / "st") in cmdline(p)]
 
 
 def test_study_quick_draws_both_figures(tmp_path):

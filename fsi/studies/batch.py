@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from fsi import config as cfg
 from fsi import petsc_options
-from fsi.errors import ConfigError
+from fsi.errors import EXIT_STATUS, ConfigError, Interrupted
 from fsi.io import make_folder
 
 
@@ -85,9 +86,36 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     running: dict[str, tuple[subprocess.Popen, object]] = {}
     failed: dict[str, str] = {}
     env = dict(os.environ, OMP_NUM_THREADS="1")  # the cases run side by side
+    # A signal to the study alone (kill PID; Ctrl-C reaches the cases too) is passed on to its
+    # cases, which stop after a whole step with a checkpoint: none is left running, orphaned, in
+    # a folder that a --resume would then share with it.
+    stop: dict[str, int] = {}
+    handlers = _on_signals(lambda signum, frame: stop.setdefault("sig", signum))
+    try:
+        _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resume, echo)
+    finally:
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
+    if stop:
+        _stop_cases(running, stop["sig"], out, echo)
+    summaries: dict[str, list[dict]] = {key: [] for key in sets}
+    for key, cases in sets.items():
+        for case in cases:
+            f = out / folder(key, case) / "summary.toml"
+            if f.exists() and folder(key, case) not in failed:
+                summaries[key].append(tomllib.loads(f.read_text()))
+    if failed:
+        names = ", ".join(failed)
+        echo(f"{len(failed)} case(s) failed: {names}; see their run.log")
+    return summaries
+
+
+def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resume, echo):
+    """The study's loop: cases started up to ``jobs`` at once, their progress echoed, their ends
+    noted; until all have run, or a signal is noted in ``stop``."""
     last_echo, said_unused = 0.0, ""
-    while pending or running:
-        while pending and len(running) < jobs:
+    while (pending or running) and not stop:
+        while pending and len(running) < jobs and not stop:
             name, case = pending.pop(0)
             d = out / name
             d.mkdir(parents=True, exist_ok=True)
@@ -120,17 +148,30 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
             last_echo = time.monotonic()
             for name in running:
                 echo(f"  {_last_line(out / name / 'run.log')}")
-        time.sleep(poll if running else 0)
-    summaries: dict[str, list[dict]] = {key: [] for key in sets}
-    for key, cases in sets.items():
-        for case in cases:
-            f = out / folder(key, case) / "summary.toml"
-            if f.exists() and folder(key, case) not in failed:
-                summaries[key].append(tomllib.loads(f.read_text()))
-    if failed:
-        names = ", ".join(failed)
-        echo(f"{len(failed)} case(s) failed: {names}; see their run.log")
-    return summaries
+        if not stop:
+            time.sleep(poll if running else 0)
+
+
+def _on_signals(handler) -> dict:
+    """SIGINT and SIGTERM to ``handler``; the handlers before (none outside the main thread)."""
+    try:
+        return {sig: signal.signal(sig, handler) for sig in EXIT_STATUS}
+    except ValueError:  # not the main thread: no signal handling
+        return {}
+
+
+def _stop_cases(running, signum, out, echo):
+    """Pass the signal on to the running cases, wait for their checkpoints, and stop the study."""
+    for p, _ in running.values():
+        if p.poll() is None:
+            p.send_signal(signum)
+    for name, (p, logf) in running.items():
+        p.wait()
+        logf.close()
+        echo(f"case {name} stopped: {_last_line(out / name / 'run.log')}")
+    raise Interrupted(f"study stopped by {signal.Signals(signum).name}: its running cases stopped after a "
+                      f"whole step, each with a checkpoint; the same fsi study command with --resume goes on",
+                      EXIT_STATUS[signum])
 
 
 def summary_table(summaries: list[dict], labels: dict[str, str] | None = None) -> str:
