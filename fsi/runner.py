@@ -299,6 +299,7 @@ class _Progress:
         frac = min(t / self.t_end, 1.0)
         done = (t - t0) / (self.t_end - t0) if self.t_end > t0 else 1.0
         eta = max(0.0, (now - self.start) * (1 - done) / done) if done > 0 else math.nan  # t may pass t_end
+        eta = 0.0 if force else eta  # the run's last line (its t a sum of steps, maybe an ulp short)
         text = f"{self.name}: step {step} t={t * 1e3:.4f} ms E/E0={ratio:.4f} ETA {eta:.0f} s"
         if self.tty:
             sys.stderr.write(f"\r[{'#' * int(30 * frac):<30}] {text}   " + ("\n" if force else ""))
@@ -681,8 +682,9 @@ class Run:
                     self.write_checkpoint()
                 progress.update(n, t_half, t_start, ratio)
                 # A signal is honoured between steps, so the checkpoint is of a whole step.
+                # After the last step the run ends anyway: its end (snapshots at t_end) is taken.
                 signum = self.comm.allreduce(int(stop.get("sig", 0)), op=_max_op())
-                if signum:
+                if signum and n < self.n_steps:
                     self.write_checkpoint()
                     raise Interrupted(f"{case.name}: stopped by {signal.Signals(signum).name} after step {n} "
                                       f"(t = {s.t:.6e} s); checkpoint written; continue with --resume {self.out}",
@@ -712,8 +714,9 @@ class Run:
                 signal.signal(sig, h)
             if self.rank == 0:
                 self.series.close()
-        # The series' last E/E0: also when this part took no step (a resume already at its end).
-        progress.update(s.step_index, s.t, t_start, summary["ratio_end"] if summary else ratio, force=True)
+        # A part that took no step (a resume already at its end) gives the series' last E/E0.
+        progress.update(s.step_index, s.t, t_start, ratio if math.isfinite(ratio) or not summary
+                        else summary["ratio_end"], force=True)
         return summary
 
     def _summary(self) -> dict:

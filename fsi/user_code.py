@@ -12,15 +12,14 @@ def is_reference(text) -> bool:
 
 
 def _beside(module, folder) -> bool:
-    """Whether ``module`` is ``folder/name.py`` or the package ``folder/name/``."""
+    """Whether ``module`` is ``folder/name.py`` (or .pyc, .so) or the package ``folder/name/``."""
     import os
 
+    paths = getattr(module, "__path__", None)
+    if paths is not None:  # a package, regular or namespace: its folders (read while folder is on sys.path)
+        return any(os.path.dirname(os.path.abspath(p)) == folder for p in paths)
     origin = getattr(module, "__file__", None)
-    if not origin:  # a namespace package: its search path
-        return any(os.path.dirname(os.path.abspath(p)) == folder for p in getattr(module, "__path__", ()))
-    origin = os.path.abspath(origin)
-    parent = os.path.dirname(origin)
-    return (os.path.dirname(parent) if os.path.basename(origin) == "__init__.py" else parent) == folder
+    return bool(origin) and os.path.dirname(os.path.abspath(origin)) == folder
 
 
 def load(reference: str, where: str):
@@ -61,9 +60,9 @@ def load(reference: str, where: str):
         # The folder off sys.path again, and the modules and packages beside the file that it
         # imported forgotten (it keeps them): another file's own 'params.py' or 'params/' is then
         # its own, not this one's. Only those: a library imported first here stays imported.
-        sys.path[:] = path_before
         added = set(sys.modules) - modules_before - {key}
         beside = {new for new in added if "." not in new and _beside(sys.modules[new], folder)}
+        sys.path[:] = path_before
         for new in added:
             if new.partition(".")[0] in beside:
                 del sys.modules[new]

@@ -179,14 +179,16 @@ def test_a_run_with_a_users_file_resumes_from_elsewhere(tmp_path):
 
 def test_a_resume_with_no_step_left_reports_the_last_ratio(tmp_path):
     """A resume already at its time.max_steps takes no step: its progress line gives the series'
-    last E/E0, not nan."""
-    (tmp_path / "a.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=2e-5",
+    last E/E0 and an ETA of 0 s, not nan (the time, a sum of 6 steps here, falls an ulp short of
+    6 dt)."""
+    (tmp_path / "a.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=1e-4",
                                              "--set", "output.fields=false").stdout)
-    first = fsi_cli("run", "a.toml", "-o", "r", "--set", "time.max_steps=2", cwd=tmp_path)
-    again = fsi_cli("run", "r/case.toml", "--resume", "r", "--set", "time.max_steps=2", cwd=tmp_path)
+    first = fsi_cli("run", "a.toml", "-o", "r", "--set", "time.max_steps=6", cwd=tmp_path)
+    again = fsi_cli("run", "r/case.toml", "--resume", "r", "--set", "time.max_steps=6", cwd=tmp_path)
     assert first.returncode == 0 and again.returncode == 0, again.stderr
-    ratio = [ln.split("E/E0=")[1].split()[0] for ln in first.stderr.splitlines() if "step 2 t=" in ln][-1]
-    assert "step 2 t=" in again.stderr and f"E/E0={ratio} " in again.stderr and "nan" not in again.stderr.split("summary")[0]
+    ratio = [ln.split("E/E0=")[1].split()[0] for ln in first.stderr.splitlines() if "step 6 t=" in ln][-1]
+    last = [ln for ln in again.stderr.splitlines() if "step 6 t=" in ln][-1]
+    assert f"E/E0={ratio} ETA 0 s" in last, again.stderr
 
 
 def test_bad_case_fails_before_running(tmp_path):
@@ -347,27 +349,34 @@ def test_a_study_resumes(tmp_path):
 
 
 def test_a_study_stopped_by_a_signal_stops_its_cases(tmp_path):
-    """SIGTERM to the study's process alone (kill PID) reaches its running cases: each stops after
-    a whole step with a checkpoint, none runs on orphaned, and the study exits 143 saying how to
-    go on."""
+    """SIGTERM to the study's process alone (kill PID), twice, reaches its running cases: each
+    stops after a whole step with a checkpoint, none runs on orphaned, and the study exits 143
+    saying how to go on; --resume then goes on from the checkpoints."""
+    import os
     import signal
     import time
 
     (tmp_path / "a.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=0.05",
                                              "--set", "output.fields=false").stdout)
-    study = subprocess.Popen([sys.executable, "-m", "fsi", "study", "a.toml", "--vary", "solid.E=1e7,4e7", "-j", "2",
-                              "-o", str(tmp_path / "st")], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True)
+    command = ["study", "a.toml", "--vary", "solid.E=1e7,4e7", "-j", "2", "-o", str(tmp_path / "st")]
+    study = subprocess.Popen([sys.executable, "-m", "fsi", *command], cwd=tmp_path, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     logs = [tmp_path / "st" / name / "run.log" for name in ("a-E=1e7", "a-E=4e7")]
-    deadline = time.monotonic() + 120
-    while not all(f.exists() and " dt=" in f.read_text() for f in logs):  # both cases stepping
-        assert study.poll() is None and time.monotonic() < deadline, study.communicate()
-        time.sleep(0.2)
-    time.sleep(1.0)
-    study.send_signal(signal.SIGTERM)
-    stdout, stderr = study.communicate(timeout=120)
+    try:
+        deadline = time.monotonic() + 120
+        while not all(f.exists() and " dt=" in f.read_text() for f in logs):  # both cases stepping
+            assert study.poll() is None and time.monotonic() < deadline, "the cases did not start"
+            time.sleep(0.2)
+        time.sleep(1.0)
+        study.send_signal(signal.SIGTERM)
+        time.sleep(0.05)
+        study.send_signal(signal.SIGTERM)  # an impatient second one: the study still waits for its cases
+        stdout, stderr = study.communicate(timeout=120)
+    finally:
+        if study.poll() is None:
+            os.killpg(study.pid, signal.SIGKILL)
     assert study.returncode == 143, (stdout, stderr)
-    assert "study stopped by SIGTERM" in stderr and "with --resume goes on" in stderr, stderr
+    assert "study stopped by SIGTERM: 2 running case(s) stopped" in stderr and "with --resume goes on" in stderr, stderr
     for log in logs:
         assert "stopped by SIGTERM after step" in log.read_text() and (log.parent / "checkpoint.npz").exists()
         assert f"case {log.parent.name} stopped: " in stdout, stdout
@@ -379,6 +388,11 @@ def test_a_study_stopped_by_a_signal_stops_its_cases(tmp_path):
             return ""
 
     assert not [p for p in Path("/proc").iterdir() if p.name.isdigit() and str(tmp_path / "st") in cmdline(p)]
+    steps = [int(np.load(log.parent / "checkpoint.npz")["step"]) for log in logs]
+    on = fsi_cli(*command, "--set", f"time.max_steps={max(steps) + 3}", "--resume", cwd=tmp_path)
+    assert on.returncode == 0, on.stderr
+    for log, step in zip(logs, steps):
+        assert f"resumed at step {step}," in log.read_text()
 
 
 def test_study_quick_draws_both_figures(tmp_path):

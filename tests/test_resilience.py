@@ -201,6 +201,24 @@ def test_signal_checkpoints_and_exits(tmp_path, serial_reference, sig, status):
     assert_series_equal(out / "series.csv", serial_reference)
 
 
+def test_a_signal_in_the_last_step_lets_the_run_end(tmp_path, monkeypatch):
+    """A signal in the last step (a study passing Ctrl-C on, say) stops nothing: the run ends as
+    it would have, its snapshot at t_end taken (before, it stopped with that snapshot lost: a
+    resume had no step left to take it in)."""
+    case = membrane_case("time.dt=1e-3", "time.t_end=0.01", "output.snapshot_times=[0.005, 0.01]")
+    check = Run._check
+
+    def signalled(self, rep, where):  # the real SIGTERM, from inside the last step
+        if where.startswith(f"{case.name}: step {self.n_steps},"):
+            signal.raise_signal(signal.SIGTERM)
+        return check(self, rep, where)
+
+    monkeypatch.setattr(Run, "_check", signalled)
+    summary = run_case(case, tmp_path)
+    assert summary["steps"] == 10 and sorted(p.name for p in tmp_path.glob("snapshot_*.npz")) == [
+        "snapshot_000.npz", "snapshot_001.npz"]
+
+
 def test_resume_refuses_another_case_or_no_checkpoint(tmp_path):
     case = membrane_case("time.t_end=0.05", "output.checkpoint_every=2")
     run_case(case, tmp_path / "a")

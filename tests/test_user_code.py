@@ -8,11 +8,13 @@ import pytest
 from fsi.user_code import load
 
 
-def test_each_file_has_its_own_helper_modules_and_packages(tmp_path):
+def test_each_file_has_its_own_helper_modules_and_packages(tmp_path, monkeypatch):
     """Helpers beside two files share names (a module, a package with a submodule, a namespace
-    package): each file gets its own, and none is left in sys.modules; a library the file was
-    first to import stays imported."""
+    package, which has a portion elsewhere on sys.path too): each file gets its own, and none is
+    left in sys.modules; a library the file was first to import stays imported."""
     sys.modules.pop("colorsys", None)
+    (tmp_path / "elsewhere" / "ns").mkdir(parents=True)  # as a folder of the cwd's would be
+    monkeypatch.syspath_prepend(str(tmp_path / "elsewhere"))
     for k in (1, 2):
         d = tmp_path / f"p{k}"
         (d / "params").mkdir(parents=True)

@@ -87,17 +87,20 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     failed: dict[str, str] = {}
     env = dict(os.environ, OMP_NUM_THREADS="1")  # the cases run side by side
     # A signal to the study alone (kill PID; Ctrl-C reaches the cases too) is passed on to its
-    # cases, which stop after a whole step with a checkpoint: none is left running, orphaned, in
-    # a folder that a --resume would then share with it.
+    # cases, which stop after a whole step with a checkpoint; the study waits for them (a second
+    # signal too), so none runs on orphaned where a --resume would run the same case beside it.
     stop: dict[str, int] = {}
     handlers = _on_signals(lambda signum, frame: stop.setdefault("sig", signum))
     try:
-        _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resume, echo)
+        stopped = _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resume, echo)
     finally:
         for sig, h in handlers.items():
             signal.signal(sig, h)
     if stop:
-        _stop_cases(running, stop["sig"], out, echo)
+        raise Interrupted(f"study stopped by {signal.Signals(stop['sig']).name}: {len(stopped)} running case(s) "
+                          f"stopped (after a whole step, with a checkpoint), {len(pending)} not started; the "
+                          f"same fsi study command with --resume goes on, keeping the cases done",
+                          EXIT_STATUS[stop["sig"]])
     summaries: dict[str, list[dict]] = {key: [] for key in sets}
     for key, cases in sets.items():
         for case in cases:
@@ -110,11 +113,17 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     return summaries
 
 
-def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resume, echo):
+def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resume, echo) -> list[str]:
     """The study's loop: cases started up to ``jobs`` at once, their progress echoed, their ends
-    noted; until all have run, or a signal is noted in ``stop``."""
-    last_echo, said_unused = 0.0, ""
-    while (pending or running) and not stop:
+    noted, until all have run; once a signal is noted in ``stop``, it is passed on to the
+    running cases, no more start, and the loop ends when those have stopped (their names)."""
+    last_echo, said_unused, stopped = 0.0, "", []
+    while running or (pending and not stop):
+        if stop and "passed" not in stop:
+            stop["passed"] = 1
+            for p, _ in running.values():
+                if p.poll() is None:
+                    p.send_signal(stop["sig"])
         while pending and len(running) < jobs and not stop:
             name, case = pending.pop(0)
             d = out / name
@@ -135,7 +144,10 @@ def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resum
             if p.poll() is not None:
                 logf.close()
                 del running[name]
-                if p.returncode != 0:
+                if "passed" in stop and p.returncode in (EXIT_STATUS[stop["sig"]], -stop["sig"]):
+                    stopped.append(name)  # by the signal passed on (in its set-up: killed, no checkpoint)
+                    echo(f"case {name} stopped: {_last_line(out / name / 'run.log')}")
+                elif p.returncode != 0:
                     failed[name] = _error_line(out / name / "run.log")
                     echo(f"case {name} FAILED (exit {p.returncode}): {failed[name]}")
                 else:
@@ -148,8 +160,8 @@ def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resum
             last_echo = time.monotonic()
             for name in running:
                 echo(f"  {_last_line(out / name / 'run.log')}")
-        if not stop:
-            time.sleep(poll if running else 0)
+        time.sleep(min(poll, 0.2) if stop else poll if running else 0)
+    return stopped
 
 
 def _on_signals(handler) -> dict:
@@ -158,20 +170,6 @@ def _on_signals(handler) -> dict:
         return {sig: signal.signal(sig, handler) for sig in EXIT_STATUS}
     except ValueError:  # not the main thread: no signal handling
         return {}
-
-
-def _stop_cases(running, signum, out, echo):
-    """Pass the signal on to the running cases, wait for their checkpoints, and stop the study."""
-    for p, _ in running.values():
-        if p.poll() is None:
-            p.send_signal(signum)
-    for name, (p, logf) in running.items():
-        p.wait()
-        logf.close()
-        echo(f"case {name} stopped: {_last_line(out / name / 'run.log')}")
-    raise Interrupted(f"study stopped by {signal.Signals(signum).name}: its running cases stopped after a "
-                      f"whole step, each with a checkpoint; the same fsi study command with --resume goes on",
-                      EXIT_STATUS[signum])
 
 
 def summary_table(summaries: list[dict], labels: dict[str, str] | None = None) -> str:
