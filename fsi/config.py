@@ -397,8 +397,10 @@ def case_to_dict(case: Case) -> dict:
 def _toml_value(v):
     if isinstance(v, bool):
         return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
+    if isinstance(v, float):  # numpy's too: numpy 2 writes np.float64(0.5) for repr, not TOML
+        return repr(float(v))
+    if isinstance(v, int):
+        return repr(int(v))
     if isinstance(v, str):  # a TOML basic string: backslash, quote and control characters escaped
         return '"' + "".join("\\\\" if c == "\\" else '\\"' if c == '"' else
                              f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c for c in v) + '"'

@@ -198,7 +198,7 @@ def oscillation_period(t: np.ndarray, signal: np.ndarray) -> float:
     try:
         popt, _ = curve_fit(model, t - t[0], s, p0=guess, maxfev=20000)
     except RuntimeError:
-        return 1 / f0
+        return float(1 / f0)
     w = abs(popt[2])
     # A fit that wandered to another mode is not trusted: keep the spectral estimate.
-    return 2 * math.pi / w if abs(w / (2 * math.pi * f0) - 1) < 0.25 else 1 / f0
+    return float(2 * math.pi / w if abs(w / (2 * math.pi * f0) - 1) < 0.25 else 1 / f0)

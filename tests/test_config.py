@@ -61,6 +61,23 @@ def test_malformed_toml_reports_line(tmp_path):
         cfg.load_case(p)
 
 
+def test_numbers_are_written_as_toml_whatever_their_type():
+    """A summary's numbers may be numpy scalars (a fitted period): written as TOML numbers on
+    numpy 1 and 2 alike (numpy 2's repr is 'np.float64(0.5)'); the period is a Python float."""
+    import tomllib
+
+    import numpy as np
+
+    from fsi.io import oscillation_period
+
+    values = {"a": np.float64(0.25), "b": np.float64("nan"), "c": 3, "d": 1e-300, "e": True}
+    back = tomllib.loads("".join(f"{k} = {cfg._toml_value(v)}\n" for k, v in values.items()))
+    assert back["a"] == 0.25 and math.isnan(back["b"]) and (back["c"], back["d"], back["e"]) == (3, 1e-300, True)
+    t = np.linspace(0, 10, 400)
+    period = oscillation_period(t, np.exp(-0.1 * t) * np.cos(2 * np.pi * t / 2.5))
+    assert type(period) is float and abs(period - 2.5) < 1e-3
+
+
 def test_overrides_are_toml_values(tmp_path):
     p = tmp_path / "c.toml"
     p.write_text(cfg.dumps(cfg.Case()))
