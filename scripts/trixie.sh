@@ -65,7 +65,9 @@ mount -t proc proc "$root/proc"
 mount -t sysfs sys "$root/sys"
 mount --bind /dev "$root/dev"
 mount --bind /dev/pts "$root/dev/pts"
-mount --bind /dev/shm "$root/dev/shm"       # Open MPI's shared-memory transport
+# Open MPI's shared-memory transport, its own: the host's Open MPI (another version) and the
+# segments its killed runs leave behind stay out of it.
+mount -t tmpfs -o mode=1777 tmpfs "$root/dev/shm"
 mount --bind "$repo" "$root/fsi"
 cleanup() {
   for m in fsi dev/shm dev/pts dev sys proc; do umount -l "$root/$m" 2>/dev/null || true; done
