@@ -6,6 +6,18 @@ import signal
 EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
+def note_signals(stop: dict):
+    """Until the function returned is called, SIGINT and SIGTERM are noted in ``stop["sig"]`` (the
+    first of them), not raised, so a run or study stops where it chooses; outside the main thread
+    nothing is caught."""
+    try:
+        before = {sig: signal.signal(sig, lambda signum, frame: stop.setdefault("sig", signum))
+                  for sig in EXIT_STATUS}
+    except ValueError:  # not the main thread: no signal handling
+        before = {}
+    return lambda: [signal.signal(sig, h) for sig, h in before.items()]
+
+
 class FsiError(Exception):
     """Base of every error fsi raises on purpose."""
 

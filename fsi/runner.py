@@ -24,7 +24,8 @@ from scipy.spatial import cKDTree
 from fsi import checkpoint, petsc_options
 from fsi import config as cfg
 from fsi.coupling import CoupledSolver
-from fsi.errors import EXIT_STATUS, ConfigError, FsiError, InstabilityError, Interrupted, SolidSolveError
+from fsi.errors import (EXIT_STATUS, ConfigError, FsiError, InstabilityError, Interrupted, SolidSolveError,
+                        note_signals)
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import (PVDCollection, SeriesWriter, make_folder, oscillation_period, read_series, save_snapshot,
                     write_curve, write_vti)
@@ -298,8 +299,8 @@ class _Progress:
         self.last = now
         frac = min(t / self.t_end, 1.0)
         done = (t - t0) / (self.t_end - t0) if self.t_end > t0 else 1.0
-        eta = max(0.0, (now - self.start) * (1 - done) / done) if done > 0 else math.nan  # t may pass t_end
-        eta = 0.0 if force else eta  # the run's last line (its t a sum of steps, maybe an ulp short)
+        # The run's last line (force) says 0: its t, a sum of steps, may fall an ulp short of t_end.
+        eta = 0.0 if force else max(0.0, (now - self.start) * (1 - done) / done) if done > 0 else math.nan
         text = f"{self.name}: step {step} t={t * 1e3:.4f} ms E/E0={ratio:.4f} ETA {eta:.0f} s"
         if self.tty:
             sys.stderr.write(f"\r[{'#' * int(30 * frac):<30}] {text}   " + ("\n" if force else ""))
@@ -639,12 +640,7 @@ class Run:
             log.info("%s: n=%d dt=%.3e s (%d steps), %d markers, E0=%.6e", case.name, case.fluid.n, dt,
                      self.n_steps, len(s.X), self.E0)
         stop = {}
-        handlers = {}
-        try:
-            for sig in EXIT_STATUS:
-                handlers[sig] = signal.signal(sig, lambda signum, frame: stop.setdefault("sig", signum))
-        except ValueError:  # not the main thread: no signal handling
-            handlers = {}
+        restore_signals = note_signals(stop)
         progress = _Progress(case.name, self.n_steps * dt, case.output.progress_seconds, self.rank)
         t_start, ratio, last = s.t, math.nan, None
         where = f"{case.name}: step {s.step_index + 1}, t = {s.t + 0.5 * dt:.6e} s"  # the step under way
@@ -710,8 +706,7 @@ class Run:
             raise FsiError(f"{where}: writing the output failed ({e}); what was written stays in {self.out}, "
                            f"{kept}") from e
         finally:
-            for sig, h in handlers.items():
-                signal.signal(sig, h)
+            restore_signals()
             if self.rank == 0:
                 self.series.close()
         # A part that took no step (a resume already at its end) gives the series' last E/E0.

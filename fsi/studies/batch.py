@@ -18,7 +18,7 @@ from pathlib import Path
 
 from fsi import config as cfg
 from fsi import petsc_options
-from fsi.errors import EXIT_STATUS, ConfigError, Interrupted
+from fsi.errors import EXIT_STATUS, ConfigError, Interrupted, note_signals
 from fsi.io import make_folder
 
 
@@ -90,12 +90,11 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     # cases, which stop after a whole step with a checkpoint; the study waits for them (a second
     # signal too), so none runs on orphaned where a --resume would run the same case beside it.
     stop: dict[str, int] = {}
-    handlers = _on_signals(lambda signum, frame: stop.setdefault("sig", signum))
+    restore_signals = note_signals(stop)
     try:
         stopped = _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resume, echo)
     finally:
-        for sig, h in handlers.items():
-            signal.signal(sig, h)
+        restore_signals()
     if stop:
         raise Interrupted(f"study stopped by {signal.Signals(stop['sig']).name}: {len(stopped)} running case(s) "
                           f"stopped (after a whole step, with a checkpoint), {len(pending)} not started; the "
@@ -117,10 +116,10 @@ def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resum
     """The study's loop: cases started up to ``jobs`` at once, their progress echoed, their ends
     noted, until all have run; once a signal is noted in ``stop``, it is passed on to the
     running cases, no more start, and the loop ends when those have stopped (their names)."""
-    last_echo, said_unused, stopped = 0.0, "", []
+    last_echo, said_unused, stopped, passed = 0.0, "", [], False
     while running or (pending and not stop):
-        if stop and "passed" not in stop:
-            stop["passed"] = 1
+        if stop and not passed:
+            passed = True
             for p, _ in running.values():
                 if p.poll() is None:
                     p.send_signal(stop["sig"])
@@ -144,7 +143,7 @@ def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resum
             if p.poll() is not None:
                 logf.close()
                 del running[name]
-                if "passed" in stop and p.returncode in (EXIT_STATUS[stop["sig"]], -stop["sig"]):
+                if passed and p.returncode in (EXIT_STATUS[stop["sig"]], -stop["sig"]):
                     stopped.append(name)  # by the signal passed on (in its set-up: killed, no checkpoint)
                     echo(f"case {name} stopped: {_last_line(out / name / 'run.log')}")
                 elif p.returncode != 0:
@@ -162,14 +161,6 @@ def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resum
                 echo(f"  {_last_line(out / name / 'run.log')}")
         time.sleep(min(poll, 0.2) if stop else poll if running else 0)
     return stopped
-
-
-def _on_signals(handler) -> dict:
-    """SIGINT and SIGTERM to ``handler``; the handlers before (none outside the main thread)."""
-    try:
-        return {sig: signal.signal(sig, handler) for sig in EXIT_STATUS}
-    except ValueError:  # not the main thread: no signal handling
-        return {}
 
 
 def summary_table(summaries: list[dict], labels: dict[str, str] | None = None) -> str:
