@@ -127,8 +127,10 @@ class SolidConfig(_Section):
     ``material``: a built-in's name, or your own ("file.py:name": a function psi(F), a Material,
     or a Material subclass, made with E and nu if it takes them).
     ``newton_rtol``: the solid's Newton stops when the out-of-balance interior forces are below
-    it times the boundary reactions (1e-6 changes E/E0 by 1e-8 against 1e-8, at 3.3 instead of
-    4.5 iterations a step in the study). The membrane (``kind = "membrane"``) is an ellipse of ``semi_axes`` with zero-rest-length
+    it times the boundary reactions. Collagen case I, n = 128: 1e-6 moves E/E0 at 1 ms by 1e-6
+    against 1e-8, at 3.6 instead of 4.1 iterations a step; 1e-4, at 2.4, by 6e-5, and case V's
+    by 1.6e-3 (measured).
+    The membrane (``kind = "membrane"``) is an ellipse of ``semi_axes`` with zero-rest-length
     springs of ``stiffness`` (force units).
     """
 
