@@ -143,7 +143,7 @@ def test_identities_through_samples_3d(layout, kernel):
 
 def test_fe_solid_facets_and_the_seed_jump():
     """The FE solid's facets are its boundary's segments; the seed's jump stretches four of them
-    past the default spacing at n = 128 (about 1.8 h), and those alone are sampled."""
+    past the default spacing at n = 128 (to about 1.5 h), and those alone are sampled."""
     from fsi.runner import build_structure
     from fsi.studies import collagen
     from fsi import config as cfg
@@ -159,6 +159,6 @@ def test_fe_solid_facets_and_the_seed_jump():
     assert length0.max() < 0.75 * h  # the mesh's own spacing: h/2, nothing sampled
     length = np.linalg.norm(X[facets[:, 1]] - X[facets[:, 0]], axis=1)
     long = np.flatnonzero(length > case.ib.sample_spacing * h)
-    assert long.size == 4 and 1.5 * h < length.max() < 2.0 * h, length.max() / h
+    assert long.size == 4 and 1.3 * h < length.max() < 1.7 * h, length.max() / h
     B = sampling(X, facets, case.ib.sample_spacing * h).B
     assert B.shape[0] - M == sum(int(np.ceil(length[f] / (0.75 * h))) - 1 for f in long)

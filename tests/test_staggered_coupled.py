@@ -142,8 +142,8 @@ def test_seed_area_drift_ci(tmp_path_factory):
 def test_seed_area_drift_1ms(tmp_path_factory):
     """The seed case over 1 ms (issue 6): max |area drift| <= 0.05% at n = 128 and smaller than
     at n = 64, with the staggered scheme and the C^2 composite kernel; at least 100x below the
-    collocated scheme. The seed's jump stretches four boundary facets to ~0.9 h (n = 64) and
-    ~1.8 h (n = 128); facet sampling (ib.sample_spacing = 0.75, the default) puts bridge points
+    collocated scheme. The seed's jump stretches four boundary facets to ~0.7 h (n = 64) and
+    ~1.5 h (n = 128); facet sampling (ib.sample_spacing = 0.75, the default) puts bridge points
     on them. Without it the drift grew with n (measured 0.038 / 0.055%), which the test prints
     for the record."""
     d = {n: float(np.max(np.abs(run_to_end(tmp_path_factory, n, 1e-3)[0]["area_drift"]))) for n in (64, 128)}

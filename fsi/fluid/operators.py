@@ -40,7 +40,8 @@ Adv_i = avg^{x_j}(ubar_j^{x_i} delta_j u_i), which reduce to the line above.
 
 Both advections are skew-symmetric matrices in u_i (entry F/(4h) above the diagonal, -F/(4h)
 below, for any advecting field): sum_m u_i N_i = 0, so they conserve kinetic energy exactly in
-space, and sum_m N_i = 0, so they conserve momentum. Both schemes' stencils share one kernel:
+space; and for a discretely divergence-free advecting field (v^n and v^{n+1/2} are projected)
+sum_m N_i = 0, so they conserve momentum (not for an arbitrary field). Both schemes' stencils share one kernel:
 F_ij[m] = w_j[m] + w_j[m + e_s] with s = j (collocated) or s = i (staggered).
 """
 

@@ -1,7 +1,7 @@
 """Facet sampling: bridge points on the boundary facets that have outgrown the grid.
 
 The markers of an FE solid are its boundary dofs. Where the boundary stretches (the seed's
-displacement jump stretches four facets to ~1.8 h at n = 128), fluid passes between a facet's two
+displacement jump stretches four facets to ~1.5 h at n = 128), fluid passes between a facet's two
 end markers and the enclosed area drifts. :class:`SampledMarkers` puts bridge points on every
 facet longer than ``spacing`` -- the facet's own linear interpolation of its vertex markers,
 Y = B X -- and works through them:
