@@ -416,10 +416,25 @@ def _toml_value(v):
 RECORD_HEADER = "# fsi's record of the case as run: fsi run DIR/case.toml --resume DIR continues it"
 
 
+def absolute_files(solid: dict) -> dict:
+    """A solid section's files (solid.mesh_file; solid.material and solid.initial as "file.py:name")
+    with absolute paths: a record read from another folder still finds them."""
+    solid = dict(solid)
+    if solid.get("mesh_file"):
+        solid["mesh_file"] = os.path.abspath(solid["mesh_file"])
+    for key in ("material", "initial"):
+        if is_reference(solid.get(key)):
+            path, _, name = solid[key].rpartition(":")
+            solid[key] = f"{os.path.abspath(path)}:{name}"
+    return solid
+
+
 def dumps(case: Case, record: bool = False) -> str:
-    """The case as TOML (``record``: headed as a run's record); ``load_case`` reads it back to an
-    equal case."""
+    """The case as TOML (``record``: headed as a run's record, its files' paths absolute);
+    ``load_case`` reads it back to an equal case (a record: one that finds the same files)."""
     d = case_to_dict(case)
+    if record:
+        d["solid"] = absolute_files(d["solid"])
     lines = ([RECORD_HEADER] if record else []) + [f"name = {_toml_value(d.pop('name'))}"]
     for section, values in d.items():
         lines.append(f"\n[{section}]")

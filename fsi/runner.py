@@ -197,15 +197,29 @@ def _warn_odd_choices(case: cfg.Case) -> None:
                     KERNELS[case.ib.kernel].width, width)
 
 
-def _check_material(case: cfg.Case, material):
-    from fsi.solid import Material
+def _caller_material(case: cfg.Case, material):
+    """The caller's own material as a Material (None: the case's), taken in every form a case
+    file's solid.material takes (fsi.solid.materials.as_material)."""
+    if material is None:
+        return None
+    from fsi.solid.materials import as_material
 
-    if material is not None and not isinstance(material, Material):
-        raise ConfigError(f"material = {material!r}: an fsi.solid Material is required (e.g. "
-                          f"Material(psi=my_energy, name=\"mine\"))")
-    if material is not None and case.solid.kind != "fe":
+    if case.solid.kind != "fe":
         raise ConfigError(f"material = {material!r} is for an FE solid; solid.kind = {case.solid.kind!r} "
                           f"(a membrane has its solid.stiffness)")
+    return as_material(material, {"E": case.solid.E, "nu": case.solid.nu})
+
+
+def _warn_stiffness(case: cfg.Case, mu):
+    """Warn when a material of the user's own is not as stiff as solid.E and solid.nu say: they
+    only set the auto time step (its wave speed), which is then too long (or needlessly short)."""
+    so = case.solid
+    ratio = mu / (so.E / (2 * (1 + so.nu)))
+    if case.time.dt == "auto" and not 0.5 <= ratio <= 2:
+        log.warning("%s: the material's shear stiffness at F = I, %.4g, is %.3g x that of solid.E = %g, solid.nu = %g "
+                    "(E / (2 (1 + nu))), which set the auto time step alone: it is %.2g x the stable one's scale; give "
+                    "solid.E and solid.nu the material's small-strain values", case.name, mu, ratio, so.E, so.nu,
+                    math.sqrt(ratio))
 
 
 def initial_state(case: cfg.Case):
@@ -223,10 +237,10 @@ def initial_state(case: cfg.Case):
 
 
 def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
-    """The structure and its initial marker positions; ``material`` (an fsi.solid Material, e.g.
-    a user's own energy) replaces the case's solid.material (and its E, nu) in the FE solid;
+    """The structure and its initial marker positions; ``material`` (a user's own energy, as
+    run_case takes it) replaces the case's solid.material (and its E, nu) in the FE solid;
     ``initial`` (:func:`initial_state`'s, loaded once) the case's solid.initial."""
-    _check_material(case, material)
+    material = _caller_material(case, material)
     so, fl = case.solid, case.fluid
     if so.kind == "membrane":
         markers = max(3, int(math.ceil(math.pi * sum(so.semi_axes) / (so.spacing * fl.h))))
@@ -237,6 +251,10 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
     from fsi import solid as fe
 
     comm = comm or MPI.COMM_WORLD
+    own = material is not None or is_reference(so.material)
+    material = material if material is not None else fe.make_material(so.material, E=so.E, nu=so.nu)
+    if own:  # named in seconds, not after a mesh build that can take minutes
+        fe.check_material(material, fl.dim, comm)
     spacing = so.spacing * fl.h
     interior = so.interior_spacing * fl.h if so.interior_spacing else None
     if so.shape == "disk":
@@ -248,9 +266,10 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
         mesh = fe.cylinder_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm)
     else:
         mesh = fe.load_mesh(so.mesh_file, comm=comm, spacing=spacing)  # a .geo meshed at spacing
-    material = material if material is not None else fe.make_material(so.material, E=so.E, nu=so.nu)
     solid = fe.QuasiStaticSolid(mesh, material, degree=so.degree, reuse_jacobian=so.reuse_jacobian,
                                 rtol=so.newton_rtol)
+    if own:
+        _warn_stiffness(case, solid.shear_modulus)
     structure = FESolid(solid)
     X_ref = structure.reference_positions
     kind = initial if initial is not None else initial_state(case)
@@ -323,7 +342,7 @@ class Run:
     def __init__(self, case: cfg.Case, outdir, comm=None, resume: bool = False, material=None, initial=None):
         from mpi4py import MPI
 
-        _check_material(case, material)
+        material = _caller_material(case, material)
         self.case, self.out, self.material = case, Path(outdir), material
         # The case file's own material and initial state ("file.py:name") are loaded now: their
         # errors come before any output.
@@ -377,7 +396,7 @@ class Run:
         if resume:
             then = resumed[1].get("material")
             if then is not None and not (then.shape == self.fingerprint.shape
-                                         and np.allclose(then, self.fingerprint, rtol=1e-12, atol=0)):
+                                         and np.allclose(then, self.fingerprint, rtol=1e-12, atol=0, equal_nan=True)):
                 raise FsiError(f"--resume {self.out}: the checkpoint was written with another material (its psi "
                                f"and stress at a test deformation differ); resume with the one it was run with")
         self.centre = case.solid.centre
@@ -760,6 +779,7 @@ def _physics(case: cfg.Case, material=None, initial=None) -> str:
     lines; a material of the caller's own is named in solid.material's place."""
     d = cfg.case_to_dict(case)
     d.pop("output")
+    d["solid"] = cfg.absolute_files(d["solid"])  # the record's paths (cfg.dumps), from any folder
     if material is not None:
         d["solid"]["material"] = f"{type(material).__name__}({getattr(material, 'name', '')})"
     if callable(initial):  # the caller's own (one a case file names is its name there)
@@ -787,8 +807,9 @@ def _max_op():
 
 def run_case(case: cfg.Case, outdir, comm=None, resume: bool = False, material=None, initial=None) -> dict:
     """Run (or with ``resume``, continue) a case in ``outdir``; returns the summary. ``material``:
-    an fsi.solid Material of your own (e.g. ``Material(psi=my_energy, name="mine")``) for the FE
-    solid instead of the case's solid.material; solid.E and solid.nu then only set the auto
+    your own for the FE solid instead of the case's solid.material, in any form solid.material
+    takes (a function psi(F), a Material, a Material subclass made with E and nu, or
+    "file.py:name"); solid.E and solid.nu then only set the auto
     time step (the solid's wave speed sqrt(E / rho)): give its small-strain values there.
     ``initial``: a function u(X) of your own (the reference boundary points (M, dim) to their
     displacements) instead of the case's solid.initial."""

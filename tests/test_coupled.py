@@ -15,7 +15,7 @@ from fsi.coupling import CoupledSolver
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import oscillation_period, read_series
 from fsi.ib import Markers
-from fsi.runner import run_case, shape_mode, stable_dt
+from fsi.runner import build_structure, run_case, shape_mode, stable_dt
 from fsi.structures import SpringMembrane, enclosed_volume, initial_displacement
 from fsi.studies import collagen
 
@@ -172,8 +172,17 @@ def test_a_users_material_runs_coupled(tmp_path):
     longer = collagen_case(n=32, t_end=4e-5)
     again = Material(psi=NeoHookean(E=case.solid.E, nu=case.solid.nu).psi, name="mine", modulus=builtin.mu)
     assert run_case(longer, tmp_path / "mine", resume=True, material=again)["steps"] > len(b["t"]) - 1
-    with pytest.raises(ConfigError, match="an fsi.solid Material is required"):
-        run_case(case, tmp_path / "x", material="neo-hookean")
+    # Every form a case file's solid.material takes: a built-in's name and a Material subclass
+    # (made with the case's E and nu) bitwise; a bare psi(F) (its modulus probed from psi) to round-off.
+    for name, material in (("name", "neo-hookean"), ("subclass", NeoHookean), ("psi", builtin.psi)):
+        run_case(case, tmp_path / name, material=material)
+        c = read_series(tmp_path / name / "series.csv")
+        same = ((lambda x, y: np.allclose(x, y, rtol=1e-7, atol=0, equal_nan=True)) if name == "psi"
+                else (lambda x, y: np.array_equal(x, y, equal_nan=True)))
+        assert all(same(a[k], c[k]) for k in a), name
+    with pytest.raises(ConfigError, match=r"^material: 42 is int, not a function psi\(F\), a Material"):
+        run_case(case, tmp_path / "x", material=42)
+    assert not (tmp_path / "x").exists()
 
 
 def test_a_materials_file_runs_coupled(tmp_path):
@@ -213,6 +222,85 @@ def test_a_materials_file_runs_coupled(tmp_path):
             run_case(bad, tmp_path / "bad")
         assert not (tmp_path / "bad").exists()
 
+
+def test_a_users_material_stiffness_and_a_locking_one_resume(tmp_path, caplog):
+    """A user's energy stiffer (or softer) than solid.E and solid.nu say is warned about, for they
+    set the auto time step alone; one as stiff is not. A locking energy, not finite at the
+    checkpoint's test deformation (its fingerprint NaN), still resumes (NaN != NaN refused it)."""
+    import logging
+
+    import ufl
+
+    from fsi.solid import NeoHookean
+
+    case = collagen_case(n=32, t_end=3e-5, initial="none")
+    as_said = NeoHookean(E=case.solid.E, nu=case.solid.nu)
+    stiff = NeoHookean(E=24 * case.solid.E, nu=case.solid.nu)
+
+    def gent(F, Jm=1e-3):  # locks at I1bar - 3 = Jm: NaN at the test deformation (I1bar - 3 ~ 0.026)
+        J = ufl.det(F)
+        I1 = ufl.tr(F.T * F) * J ** (-2 / 3)
+        return -as_said.mu / 2 * Jm * ufl.ln(1 - (I1 - 3) / Jm) + as_said.kappa / 2 * (J - 1) ** 2
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        run_case(case, tmp_path / "stiff", material=stiff.psi)
+        said = [r.message for r in caplog.records if "shear stiffness at F = I" in r.message]
+        assert len(said) == 1 and "is 24 x that of solid.E" in said[0] and "4.9 x the stable one's" in said[0], said
+        caplog.clear()
+        first = run_case(dataclasses.replace(case, time=dataclasses.replace(case.time, max_steps=2)),
+                         tmp_path / "gent", material=gent)
+    assert not [r for r in caplog.records if "shear stiffness at F = I" in r.message]
+    assert first["steps"] == 2
+    again = run_case(dataclasses.replace(case, time=dataclasses.replace(case.time, max_steps=4)),
+                     tmp_path / "gent", resume=True, material=gent)
+    assert again["steps"] == 4
+
+@pytest.mark.parametrize("shape", ["disk", "ball"])
+def test_a_bad_energy_is_named_before_the_mesh_is_built(tmp_path, monkeypatch, shape):
+    """A user's psi that is not a scalar is refused before the solid's mesh is built (a 3D mesh
+    at n = 64 took 20 s to build before the error came); a good one runs past the check."""
+    import ufl
+
+    from fsi import solid as fe
+    from fsi.errors import ConfigError
+
+    built = []
+    for name in ("disk_mesh", "ball_mesh"):
+        real = getattr(fe, name)
+        monkeypatch.setattr(fe, name, lambda *a, _real=real, **k: built.append(1) or _real(*a, **k))
+    over = {"shape": shape} if shape == "disk" else {"shape": "ball", "centre": [0.5, 0.5, 0.5]}
+    data = cfg.case_to_dict(collagen_case(n=16, t_end=3e-5))
+    data["fluid"]["dim"] = len(over.get("centre", [0, 0]))
+    data["solid"].update(over)
+    case = cfg.case_from_dict(data)
+    with pytest.raises(ConfigError, match=r"^material 'vector': psi\(F\) must be a scalar UFL expression of F, "
+                                          r"got shape \(3,\)$"):
+        run_case(case, tmp_path / "bad", material=fe.Material(psi=lambda F: F[0, :], name="vector"))
+    assert not built
+    structure, _ = build_structure(case, material=lambda F: 0.5 * (ufl.tr(F.T * F) - 3 - 2 * ufl.ln(ufl.det(F))))
+    assert built and structure.solid.shear_modulus == pytest.approx(1.0, rel=1e-12)
+
+def test_a_record_with_relative_files_resumes_from_another_folder(tmp_path, monkeypatch):
+    """A case naming its material and initial state by relative paths: the run's record
+    (DIR/case.toml) holds them absolute, so `fsi run DIR/case.toml --resume DIR` works from any
+    folder (it was refused: "an existing .py file is required")."""
+    from fsi.runner import Run
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    (tmp_path / "a" / "mine.py").write_text(
+        "import numpy as np\nfrom fsi.solid import NeoHookean\n"
+        f"made = NeoHookean(E={collagen_case().solid.E!r}, nu=0.27)\n"
+        "def squeeze(X):\n    return -0.05 * (X - np.array([0.5, 0.5]))\n")
+    monkeypatch.chdir(tmp_path / "a")
+    case = collagen_case(n=32, t_end=3e-5, material="mine.py:made", initial="mine.py:squeeze")
+    first = run_case(dataclasses.replace(case, time=dataclasses.replace(case.time, max_steps=2)), "out")
+    monkeypatch.chdir(tmp_path / "b")
+    record = cfg.load_case(tmp_path / "a" / "out" / "case.toml")
+    assert record.solid.material == f"{tmp_path / 'a' / 'mine.py'}:made"
+    assert record.solid.initial == f"{tmp_path / 'a' / 'mine.py'}:squeeze"
+    longer = dataclasses.replace(record, time=dataclasses.replace(record.time, max_steps=4))
+    again = Run(longer, tmp_path / "a" / "out", resume=True).execute()
+    assert first["steps"] == 2 and again["steps"] > 2
 
 def test_odd_choices_are_warned_about(tmp_path, caplog):
     """More FFTW threads than cores, and a body narrower than the kernel: they run, with a warning."""

@@ -749,3 +749,56 @@ def test_a_solid_refuses_a_non_mesh_a_complex_displacement_and_names_a_nan_state
         solid.solve(np.zeros(solid.boundary_points.shape, dtype=complex))
     with pytest.raises(ConfigError, match="a solid state must be finite, got"):
         solid.set_state(np.full_like(solid.state(), np.nan))
+
+
+def test_a_users_energy_errors_name_the_material(tmp_path):
+    """What a user's energy gets wrong is one line naming it: math on a UFL expression (without
+    UFL's log of every failed float(), 28 807 lines before), psi of ufl.grad(F), an energy unstable
+    at rest (not told to give a modulus), a subclass without psi or with parameters of its own
+    names; psi may differentiate by F (F is a ufl.variable wherever psi is called)."""
+    import logging
+    import math
+
+    m = create_unit_square(MPI.COMM_WORLD, 2, 2)
+
+    class Counter(logging.Handler):
+        records = 0
+
+        def emit(self, record):
+            Counter.records += 1
+
+    handler = Counter()
+    for name in ("UFL", "ufl"):
+        logging.getLogger(name).addHandler(handler)
+    try:
+        with pytest.raises(ConfigError, match=r"^material 'mathlog': psi\(F\) failed .*not numpy or math\)$"):
+            QuasiStaticSolid(m, Material(psi=lambda F: math.log(ufl.det(F)), name="mathlog"))
+    finally:
+        for name in ("UFL", "ufl"):
+            logging.getLogger(name).removeHandler(handler)
+    assert Counter.records == 0
+    with pytest.raises(ConfigError, match=r"^material 'gradF': psi\(F\) failed \(AttributeError"):
+        QuasiStaticSolid(m, Material(psi=lambda F: ufl.inner(ufl.grad(F), ufl.grad(F)), name="gradF"))
+    unstable = NeoHookean(E=2.0, nu=0.3)
+    with pytest.raises(ConfigError, match=r"^material 'negative': its shear stiffness at F = I is -0.769231 < 0: "
+                                          r"the material is unstable at rest"):
+        QuasiStaticSolid(m, Material(psi=lambda F: -unstable.psi(F), name="negative", modulus=1.0))
+
+    def by_diff(F):  # W's stress by ufl.diff, used in psi itself
+        W = unstable.psi(F)
+        return W + 0 * ufl.inner(ufl.diff(W, F), ufl.diff(W, F))
+    solid = QuasiStaticSolid(m, by_diff)  # a bare function is a Material too
+    assert solid.material.name == "by_diff" and solid.shear_modulus == pytest.approx(unstable.mu, rel=1e-12)
+    solid.solve(1e-3 * solid.boundary_points)
+    ref = QuasiStaticSolid(m, unstable)
+    ref.solve(1e-3 * ref.boundary_points)
+    assert solid.strain_energy() == pytest.approx(ref.strain_energy(), rel=1e-12)
+    (tmp_path / "mats.py").write_text(
+        "from fsi.solid import Material\n"
+        "class NoPsi(Material):\n    pass\n"
+        "class Own(Material):\n    def __init__(self, young, poisson):\n        pass\n")
+    with pytest.raises(ConfigError, match=r"mats.py:NoPsi': NoPsi defines no psi\(self, F\): a Material subclass defines"):
+        make_material(f"{tmp_path}/mats.py:NoPsi", E=2.0, nu=0.3)
+    with pytest.raises(ConfigError, match=r"Own\(\*\*\{\}\) failed: TypeError: .*'young' and 'poisson' \(a Material "
+                                          r"subclass is made with those of the case's E and nu"):
+        make_material(f"{tmp_path}/mats.py:Own", E=2.0, nu=0.3)

@@ -12,9 +12,9 @@ from fsi.solid.materials import (HolzapfelGasserOgden, Material, MooneyRivlin, N
                                  SaintVenantKirchhoff, elastic_moduli, make_material)
 from fsi.solid.meshes import (SolidMesh, ball_mesh, cylinder_mesh, disk_mesh, ellipse_mesh,
                               load_mesh, polygon_mesh)
-from fsi.solid.solver import QuasiStaticSolid, cauchy_stress, von_mises
+from fsi.solid.solver import QuasiStaticSolid, cauchy_stress, check_material, von_mises
 
 __all__ = ["HolzapfelGasserOgden", "Material", "MooneyRivlin", "NeoHookean", "QuasiStaticSolid",
            "SaintVenantKirchhoff", "SolidMesh", "ball_mesh", "cylinder_mesh", "disk_mesh",
-           "cauchy_stress", "elastic_moduli", "ellipse_mesh", "load_mesh", "make_material", "polygon_mesh",
+           "cauchy_stress", "check_material", "elastic_moduli", "ellipse_mesh", "load_mesh", "make_material", "polygon_mesh",
            "von_mises"]

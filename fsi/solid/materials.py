@@ -70,7 +70,9 @@ class Material:
                 raise ConfigError(f"Material psi must be a function of F, got {psi!r}")
             self._psi = psi
         elif type(self).psi is Material.psi:
-            raise ConfigError("Material needs psi=: a function of the deformation gradient F")
+            raise ConfigError("Material needs psi=: a function of the deformation gradient F" if type(self) is Material
+                              else f"{type(self).__name__} defines no psi(self, F): a Material subclass defines "
+                                   f"psi(self, F), the strain energy of the 3x3 deformation gradient F")
         if name is not None:
             self.name = str(name)
         if modulus is not None:
@@ -196,13 +198,20 @@ MATERIALS = {cls.name: cls for cls in
              (NeoHookean, SaintVenantKirchhoff, MooneyRivlin, HolzapfelGasserOgden)}
 
 
-def _material_from_file(spec, params):
-    """The material named by ``spec`` ("file.py:name"): a Material as it is, a Material subclass
-    made with ``params`` (E, nu), a function psi(F) wrapped in a Material named after it."""
+def as_material(obj, params=None, where="material"):
+    """A Material from any way one is given: a Material as it is; a Material subclass made with
+    those of ``params`` (the case's E and nu) it takes; a function psi(F) wrapped in a Material
+    named after it; "file.py:name", one of these in a file of the user's; or a built-in's name."""
     from fsi import user_code
 
-    where = f"solid.material = {spec!r}"
-    obj, name = user_code.load(spec, where), spec.rpartition(":")[2]
+    params = params or {}
+    if isinstance(obj, str) and not user_code.is_reference(obj):
+        return make_material(obj, **params)
+    if isinstance(obj, str):
+        where = f"{where} = {obj!r}"
+        obj, name = user_code.load(obj, where), obj.rpartition(":")[2]
+    else:
+        name = getattr(obj, "__name__", repr(obj))
     if isinstance(obj, Material):
         return obj
     if isinstance(obj, type) and issubclass(obj, Material):
@@ -214,11 +223,16 @@ def _material_from_file(spec, params):
         given = {k: v for k, v in params.items() if anything or k in sig}
         try:
             return obj(**given)
+        except ConfigError as e:
+            raise ConfigError(f"{where}: {e}") from None
         except Exception as e:  # the user's own code: whatever it raised, one line
-            raise ConfigError(f"{where}: {name}(**{given}) failed: {type(e).__name__}: {e}") from None
+            hint = (" (a Material subclass is made with those of the case's E and nu that its __init__ takes, "
+                    "by those names; give any other parameter a default)" if isinstance(e, TypeError) else "")
+            raise ConfigError(f"{where}: {name}(**{given}) failed: {type(e).__name__}: {e}{hint}") from None
     if callable(obj) and not isinstance(obj, type):
         return Material(psi=obj, name=name)
-    raise ConfigError(f"{where}: {name} is {type(obj).__name__}, not a function psi(F) or a Material")
+    raise ConfigError(f"{where}: {name} is {type(obj).__name__}, not a function psi(F), a Material, a Material "
+                      f"subclass, \"file.py:name\" naming one, or a built-in's name")
 
 
 def make_material(name, **params):
@@ -228,7 +242,7 @@ def make_material(name, **params):
     from fsi.user_code import is_reference
 
     if is_reference(name):
-        return _material_from_file(name, params)
+        return as_material(name, params, "solid.material")
     key = str(name).strip().lower().replace("_", "-").replace(" ", "-")
     if key not in MATERIALS:
         raise ConfigError(f"unknown material {name!r}; known: {', '.join(sorted(MATERIALS))}")

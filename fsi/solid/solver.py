@@ -20,6 +20,8 @@ scale, so they weigh like forces in the residual norm). The reaction is read off
 the residual evaluation that tests convergence: no extra assembly.
 """
 
+import contextlib
+import logging
 import re
 import sys
 import warnings
@@ -29,7 +31,7 @@ import numpy as np
 import ufl
 from dolfinx import fem
 from dolfinx.fem import petsc as fem_petsc
-from dolfinx.mesh import exterior_facet_indices
+from dolfinx.mesh import create_unit_cube, create_unit_square, exterior_facet_indices
 from mpi4py import MPI
 from petsc4py import PETSc
 
@@ -88,9 +90,9 @@ _OBJECTIVITY_PROBE = {3: (_FINGERPRINT_F, _rotation((1.0, 2.0, 3.0), 0.7) @ _FIN
                       2: (_PLANE_F, _rotation((0.0, 0.0, 1.0), 0.7) @ _PLANE_F)}
 
 
-def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
+def _probe_material(material, msh, comm) -> tuple[float, float, np.ndarray]:
     """Check a material's psi before any form is built, at F = I, and return its stiffness scale
-    (``material.modulus``, else psi's shear stiffness there) and its fingerprint: psi and P at a
+    (``material.modulus``, else psi's shear stiffness there), that shear stiffness, and its fingerprint: psi and P at a
     fixed F != I (a checkpoint records it: a resume with another material is refused, whatever
     it is called). A ConfigError names the material when psi is not a UFL scalar of the 3x3 F,
     or psi or its first two derivatives are not finite at F = I (e.g. a sqrt(I1 - 3)); a
@@ -98,28 +100,35 @@ def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
     (E/E0 would count that offset), and when psi is not frame-indifferent (psi(R F) != psi(F)
     for a rotation R: a rigid rotation would strain it, e.g. a small-strain energy of sym(F - I))."""
     name = getattr(material, "name", type(material).__name__)
-    F = ufl.variable(fem.Constant(msh, np.eye(3)))
-    try:
+    tdim = msh.topology.dim
+
+    def psi_at(value):  # psi of a constant F, as a ufl.variable (as in the forms: ufl.diff(psi, F) works)
+        F = ufl.variable(fem.Constant(msh, value))
         psi = material.psi(F)
+        if not isinstance(psi, ufl.core.expr.Expr) or ufl.shape(psi) != ():
+            got = f"shape {ufl.shape(psi)}" if isinstance(psi, ufl.core.expr.Expr) else type(psi).__name__
+            raise ConfigError(f"material {name!r}: psi(F) must be a scalar UFL expression of F, got {got}")
+        return F, psi
+
+    try:
+        with _quiet_ufl():  # e.g. math.log(J) makes UFL log a line for every failed float()
+            F, psi = psi_at(np.eye(3))
+            P = ufl.diff(psi, F)
+            shear = ufl.diff(P[0, 1], F)[0, 1]
+            G, psi_G = psi_at(_FINGERPRINT_F)
+            P_G = ufl.diff(psi_G, G)
+            (_, Fo), (_, RFo) = (psi_at(F) for F in _OBJECTIVITY_PROBE[tdim])
+            probe = ufl.as_vector([psi, shear] + [P[i, j] for i in range(3) for j in range(3)]
+                                  + [psi_G] + [P_G[i, j] for i in range(3) for j in range(3)] + [Fo, RFo])
+            V0 = compat.function_space(msh, "DG", 0)
+            # Compiled on every rank (a collective), evaluated where there is a cell.
+            expr = compat.expression(probe, compat.interpolation_points(V0))
+    except ConfigError:
+        raise
     except Exception as e:  # noqa: BLE001  (the user's code: say what it was given)
         raise ConfigError(f"material {name!r}: psi(F) failed ({type(e).__name__}: {e}); F is the 3x3 "
-                          f"deformation gradient, a UFL expression (in 2D plane strain: F33 = 1, so "
-                          f"use ufl.Identity(3) and ufl functions, not numpy)") from e
-    if not isinstance(psi, ufl.core.expr.Expr) or ufl.shape(psi) != ():
-        got = f"shape {ufl.shape(psi)}" if isinstance(psi, ufl.core.expr.Expr) else type(psi).__name__
-        raise ConfigError(f"material {name!r}: psi(F) must be a scalar UFL expression of F, got {got}")
-    P = ufl.diff(psi, F)
-    shear = ufl.diff(P[0, 1], F)[0, 1]
-    G = ufl.variable(fem.Constant(msh, _FINGERPRINT_F))
-    psi_G = material.psi(G)
-    P_G = ufl.diff(psi_G, G)
-    tdim = msh.topology.dim
-    Fo, RFo = (material.psi(fem.Constant(msh, F)) for F in _OBJECTIVITY_PROBE[tdim])
-    probe = ufl.as_vector([psi, shear] + [P[i, j] for i in range(3) for j in range(3)]
-                          + [psi_G] + [P_G[i, j] for i in range(3) for j in range(3)] + [Fo, RFo])
-    V0 = compat.function_space(msh, "DG", 0)
-    # Compiled on every rank (a collective), evaluated where there is a cell.
-    expr = compat.expression(probe, compat.interpolation_points(V0))
+                          f"deformation gradient, a ufl.variable (in 2D plane strain: F33 = 1, so "
+                          f"use ufl.Identity(3) and ufl functions, not numpy or math)") from None
     local = (compat.eval_expression(expr, msh, [0])[0]
              if msh.topology.index_map(tdim).size_local > 0 else None)
     values = next(v for v in comm.allgather(local) if v is not None)  # the same on every rank
@@ -129,6 +138,9 @@ def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
         raise ConfigError(f"material {name!r}: psi or its derivatives are not finite at F = I (psi = {psi0}, "
                           f"d2psi/dF01^2 = {mu0}, max |P| = {P0}); e.g. a sqrt(I1 - 3) or a log is not "
                           f"differentiable there")
+    if mu0 < 0:
+        raise ConfigError(f"material {name!r}: its shear stiffness at F = I is {mu0:.6g} < 0: the material is "
+                          f"unstable at rest (check the sign of its shear term)")
     modulus = material.modulus if material.modulus is not None else mu0
     if not modulus > 0:
         raise ConfigError(f"material {name!r}: its shear stiffness at F = I is {mu0:.6g}, not positive; give "
@@ -143,7 +155,40 @@ def _probe_material(material, msh, comm) -> tuple[float, np.ndarray]:
                       f"{psi_F:.6g} for a rotation R {rotation}(at a fixed F != I), so a rigid rotation would strain "
                       f"it; write psi through C = F^T F or its invariants (a small-strain energy of "
                       f"sym(F - I) is not objective)", stacklevel=3)
-    return float(modulus), fingerprint
+    return float(modulus), float(mu0), fingerprint
+
+
+def check_material(material, dim, comm=MPI.COMM_WORLD):
+    """The solver's check of a material's psi (_probe_material), on a one-cell mesh of dimension
+    ``dim``: a bad energy is named before a long mesh build. Rank 0 checks, every rank raises
+    its ConfigError; warnings are left to the solver's own check (the compiled probe is cached)."""
+    error = None
+    if comm.rank == 0:
+        cell = (create_unit_square(MPI.COMM_SELF, 1, 1) if dim == 2
+                else create_unit_cube(MPI.COMM_SELF, 1, 1, 1))
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                _probe_material(material, cell, MPI.COMM_SELF)
+        except ConfigError as e:
+            error = str(e)
+    error = comm.bcast(error, root=0)
+    if error is not None:
+        raise ConfigError(error)
+
+
+@contextlib.contextmanager
+def _quiet_ufl():
+    """UFL's log below ERROR for a while (its logger is "UFL" in ufl 2022, "ufl" later)."""
+    loggers = [logging.getLogger(n) for n in ("UFL", "ufl")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 def von_mises(sigma):
@@ -179,8 +224,10 @@ class QuasiStaticSolid:
                  quadrature_degree=None, dirichlet_tags=None, traction_tags=(), body_force=False,
                  rtol=1e-8, atol=0.0, max_iterations=30, max_bisections=4,
                  reuse_ratio=0.7):
+        if callable(material) and not isinstance(material, (Material, type)):
+            material = Material(psi=material, name=getattr(material, "__name__", None))
         if not isinstance(material, Material):
-            raise ConfigError(f"material must be an fsi.solid Material, got {material!r}")
+            raise ConfigError(f"material must be an fsi.solid Material or a function psi(F), got {material!r}")
         if isinstance(degree, bool) or not (isinstance(degree, (int, np.integer)) and 1 <= degree <= 4):
             raise ConfigError(f"solid degree = {degree!r} must be an integer in 1..4")
         if not isinstance(reuse_jacobian, (bool, np.bool_)):
@@ -216,9 +263,9 @@ class QuasiStaticSolid:
 
         # The energy is the only physics; residual and tangent are its derivatives. psi is
         # checked first (a user's own: a clear error before UFL's deep in the forms).
-        modulus, self.material_fingerprint = _probe_material(material, msh, self.comm)
+        modulus, self.shear_modulus, self.material_fingerprint = _probe_material(material, msh, self.comm)
         F = ufl.Identity(dim) + ufl.grad(u)
-        F3 = embed_plane_strain(F)
+        F3 = ufl.variable(embed_plane_strain(F))  # a variable, as in the check: ufl.diff(psi, F) works
         energy = material.psi(F3) * dx
         residual = ufl.derivative(energy, u, v)
         self._traction = self._set_up_loads(traction_tags, body_force, v, dx, q)
