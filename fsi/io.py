@@ -12,6 +12,7 @@ import csv
 import io
 import math
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,18 +20,30 @@ import numpy as np
 from fsi.errors import FsiError
 
 
-def make_folder(path) -> Path:
-    """``-o``'s folder, made if missing; an FsiError naming it and why it cannot be (an empty
-    name, a file of that name, no permission) instead of an OSError's traceback."""
+def make_folder(path, flag="-o") -> Path:
+    """``-o``'s folder, made if missing, and known to be writable, with the files in it (a run
+    writes, appends to or removes them); an FsiError naming it and why it cannot be (an empty
+    name, a file of that name, no permission) instead of an OSError's traceback after the set-up."""
     if not str(path).strip():
-        raise FsiError("-o '': give a folder name (. for this one)")
+        raise FsiError(f"{flag} '': give a folder name (. for this one)")
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
-        raise FsiError(f"-o {path}: not a folder (a file of that name exists)") from None
+        raise FsiError(f"{flag} {path}: not a folder (a file of that name exists)") from None
     except OSError as e:
-        raise FsiError(f"-o {path}: cannot make the folder: {e.strerror}") from None
+        raise FsiError(f"{flag} {path}: cannot make the folder: {e.strerror}") from None
+    try:  # tried, not os.access: root passes that on a read-only or immutable folder
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as e:
+        raise FsiError(f"{flag} {path}: cannot write there (no file can be made in it: {e.strerror})") from None
+    for f in path.iterdir():
+        try:
+            if f.is_file():
+                open(f, "r+b").close()
+        except OSError as e:
+            raise FsiError(f"{flag} {path}: cannot write there ({f}: {e.strerror})") from None
     return path
 
 

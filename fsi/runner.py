@@ -379,7 +379,7 @@ class Run:
         # A resume is checked (ranks, case) before the set-up. Nothing in the folder changes
         # until the set-up has succeeded: a refused run leaves the earlier one's output whole.
         resumed = self._resumable() if resume else None
-        self._on_rank0(lambda: make_folder(outdir))
+        self._on_rank0(lambda: make_folder(outdir, "--resume" if resume else "-o"))
         self.wall0, self.wall_before = time.perf_counter(), 0.0
         self.grid = PeriodicGrid(fl.n, fl.length, fl.dim)
         if self.comm.size > 1:  # the fluid grid in slabs over the ranks (P = 1: today's serial stepper)
@@ -468,14 +468,10 @@ class Run:
         """The checkpoint's (structure state, the rest), if this run may resume from it."""
         mine, st = checkpoint.read(self.out, self.comm)
         then = str(st.get("case", ""))
-        now = _physics(self.case, self.material, self._caller_initial)
-        old, new = _physics_values(then), _physics_values(now)
-        if then and old != new:
-            diff = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
-            said = ", ".join(f"{k}: {old.get(k, 'none')} then, {new.get(k, 'none')} now" for k in diff)
+        said = physics_changes(then, _physics(self.case, self.material, self._caller_initial))
+        if then and said:
             raise FsiError(f"--resume {self.out}: the checkpoint is of another case ({said}); resume with the "
-                           f"case it was written with (only time.t_end, time.max_steps, the guards "
-                           f"ib.max_marker_gap and time.cfl_limit, and [output] may change)")
+                           f"case it was written with (only {RESUMABLE_CHANGES} may change)")
         return mine, st
 
     def _resume(self, mine, st):
@@ -790,6 +786,16 @@ def _physics(case: cfg.Case, material=None, initial=None) -> str:
     d["time"] = {k: v for k, v in d["time"].items() if k not in ("t_end", "max_steps")}
     return "\n".join(f"{sec}.{k} = {cfg._toml_value(v)}" for sec, vals in d.items() if isinstance(vals, dict)
                      for k, v in vals.items())
+
+
+RESUMABLE_CHANGES = "time.t_end, time.max_steps, the guards ib.max_marker_gap and time.cfl_limit, and [output]"
+
+
+def physics_changes(then: str, now: str) -> str:
+    """What differs between two :func:`_physics` texts ("key: old then, new now, ..."; "": nothing)."""
+    old, new = _physics_values(then), _physics_values(now)
+    diff = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
+    return ", ".join(f"{k}: {old.get(k, 'none')} then, {new.get(k, 'none')} now" for k in diff)
 
 
 def _physics_values(text: str) -> dict:

@@ -343,6 +343,13 @@ def test_a_study_resumes(tmp_path):
     assert more.returncode == 0, more.stderr
     assert "case a-E=1e7 done before: kept" in more.stdout and "case a-E=4e7 done before: kept" in more.stdout
     assert "case a-E=2e7 done\n" in more.stdout and "a-E=2e7 " in more.stdout.split("wall (s)")[1]
+    # Another case under --resume is refused before anything changes (the cases' records and
+    # summaries had been replaced before each case's own resume refused it).
+    files = {p: p.read_bytes() for p in (tmp_path / "cut").rglob("*") if p.is_file()}
+    changed = fsi_cli(*study, "solid.E=1e7,4e7", "-o", "cut", "--set", "solid.nu=0.3", "--resume", cwd=tmp_path)
+    assert changed.returncode == 2, changed.stderr
+    assert "case a-E=1e7 there is another case (solid.nu: 0.27 then, 0.3 now)" in changed.stderr, changed.stderr
+    assert {p: p.read_bytes() for p in (tmp_path / "cut").rglob("*") if p.is_file()} == files
     again = fsi_cli(*study, "solid.E=1e7,4e7", "-o", "cut", cwd=tmp_path)  # no --resume: every case afresh
     assert again.returncode == 0 and "done before" not in again.stdout and again.stdout.count(" done\n") == 2, again.stdout
     assert "resumed" not in (tmp_path / "cut" / "a-E=1e7" / "run.log").read_text()
@@ -467,3 +474,28 @@ def test_plot_reads_a_study_still_writing_and_names_damage(tmp_path):
                             (series, "not a folder")):
         bad = fsi_cli("plot", str(target))
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
+
+
+def test_a_folder_that_cannot_be_written_is_said_before_the_set_up(tmp_path):
+    """-o into a folder no file can be made in, --resume of a run whose series cannot be
+    written, a study into such a folder: one line naming the folder (and the file), exit 2,
+    before the set-up (they were tracebacks after it). Immutable (chattr +i), as root cannot
+    write there either."""
+    (tmp_path / "c.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=2e-5",
+                                             "--set", "output.fields=false").stdout)
+    first = fsi_cli("run", "c.toml", "-o", "out", "--set", "time.max_steps=2", cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    (tmp_path / "ro").mkdir()
+    locked = [tmp_path / "ro", tmp_path / "out" / "series.csv"]
+    subprocess.run(["chattr", "+i", *map(str, locked)], check=True)
+    try:
+        for args, said in ((["run", "c.toml", "-o", "ro"], "-o ro: cannot write there (no file can be made in it: Operation not permitted)"),
+                           (["run", "out/case.toml", "--resume", "out", "--set", "time.max_steps=3"],
+                            "--resume out: cannot write there (out/series.csv: Operation not permitted)"),
+                           (["study", "c.toml", "--vary", "solid.E=1e7,2e7", "-o", "ro"],
+                            "-o ro: cannot write there (no file can be made in it: Operation not permitted)")):
+            out = fsi_cli(*args, cwd=tmp_path)
+            assert out.returncode == 2 and f"fsi: error: {said}" in out.stderr, (args, out.stderr)
+            assert "Traceback" not in out.stderr and "step" not in out.stderr, out.stderr
+    finally:
+        subprocess.run(["chattr", "-i", *map(str, locked)], check=True)

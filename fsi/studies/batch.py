@@ -78,6 +78,8 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     if twice:  # one folder for two cases running side by side: each would overwrite the other
         raise ConfigError(f"name: the cases of a study need distinct names, got {twice} more than once "
                           f"(a --set name=... renames every case)")
+    if resume:
+        _same_cases(Path(outdir), folders)
     out = make_folder(outdir)  # once the cases are known to fit in it
     if before is not None:
         before()
@@ -110,6 +112,28 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
         names = ", ".join(failed)
         echo(f"{len(failed)} case(s) failed: {names}; see their run.log")
     return summaries
+
+
+def _same_cases(out: Path, folders):
+    """--resume: refuse, before anything in ``out`` changes, when a case there that finished or
+    has a checkpoint was another case (its record's physics differ: a resume of it would fail,
+    after its record and summary had been replaced)."""
+    from fsi.runner import RESUMABLE_CHANGES, _physics, physics_changes
+
+    for name, case in folders:
+        d = out / name
+        record = d / "case.toml"
+        if not (record.exists() and ((d / "summary.toml").exists() or (d / "checkpoint.npz").exists())):
+            continue
+        try:
+            then = cfg.load_case(record)
+        except ConfigError:  # unreadable now (its files moved, say): the case's own resume decides
+            continue
+        said = physics_changes(_physics(then), _physics(case))
+        if said:
+            raise ConfigError(f"--resume {out}: case {name} there is another case ({said}); resume with the "
+                              f"settings it ran with (only {RESUMABLE_CHANGES} may change), or give "
+                              f"another -o (without --resume, the study starts over there)")
 
 
 def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resume, echo) -> list[str]:
