@@ -211,9 +211,11 @@ class IBConfig(_Section):
 
     def validate(self):
         _check(self.kernel in KERNELS, self.SECTION, "kernel", self.kernel, f"one of {KERNELS} is allowed")
-        _check(self.sample_spacing >= 0, self.SECTION, "sample_spacing", self.sample_spacing,
-               "0 (no facet sampling) or a positive distance in grid spacings h: boundary facets longer "
-               "than it get bridge points")
+        # Points closer than h/10 are nothing a kernel (>= 3 h wide) tells apart, and their number
+        # grows as 1/spacing (1e-9 filled 24 GB, and the kernel's OOM killer ended the run).
+        _check(self.sample_spacing == 0 or self.sample_spacing >= 0.1, self.SECTION, "sample_spacing",
+               self.sample_spacing, "0 (no facet sampling) or a distance of at least 0.1 grid spacings h: "
+               "boundary facets longer than it get bridge points")
         _check(self.max_marker_gap >= 0, self.SECTION, "max_marker_gap", self.max_marker_gap,
                "0 (auto) or a positive distance in grid spacings h: neighbouring markers further apart stop the run")
 
@@ -279,6 +281,11 @@ class Case:
                and self.name not in (".", "..") and len(self.name.encode()) <= 200, "", "name", self.name,
                "a non-empty printable string without '/', at most 200 bytes, is required (it names the case's "
                "folder in a study)")
+        for key, cls in SECTIONS.items():
+            value = getattr(self, key)
+            if not isinstance(value, cls):
+                raise ConfigError(f"Case({key}={value!r}): an fsi.config.{cls.__name__} is required, got "
+                                  f"{type(value).__name__} (case_from_dict builds a case from dicts)")
         self._check_geometry()
 
     def _check_geometry(self):
@@ -372,15 +379,22 @@ def apply_overrides(data: dict, overrides) -> dict:
 
 def load_case(path, overrides=()) -> Case:
     """Read a TOML case file (a malformed file is reported with its line and column)."""
+    if not isinstance(path, (str, os.PathLike)):  # open(5) would read, and then close, file descriptor 5
+        raise ConfigError(f"case file: a path is required, got {path!r} ({type(path).__name__})")
     try:
         with open(path, "rb") as fh:
             raw = fh.read()
-        data = tomllib.loads(raw.decode("utf-8"))
+        data = tomllib.loads(raw.decode("utf-8-sig"))  # a byte-order mark (some editors write one) is no error
     except FileNotFoundError:
         raise ConfigError(f"case file {str(path)!r} does not exist") from None
     except OSError as e:  # a folder, no permission
         raise ConfigError(f"case file {str(path)!r} cannot be read: {e.strerror}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+    except UnicodeDecodeError as e:
+        line = raw[:e.start].count(b"\n") + 1
+        column = e.start - (raw.rfind(b"\n", 0, e.start) + 1) + 1
+        raise ConfigError(f"case file {str(path)!r} is not UTF-8 text: byte 0x{raw[e.start]:02x} at line {line}, "
+                          f"column {column}; save it as UTF-8") from None
+    except tomllib.TOMLDecodeError as e:
         msg = str(e)
         if msg.endswith("(at end of document)"):  # an unclosed array or table: where the file ends
             lines = raw.split(b"\n")

@@ -163,6 +163,9 @@ def _check_memory(case: cfg.Case, comm) -> None:
                           f"nodes (FSI_MEMORY_CHECK=0 skips this estimate)")
 
 
+MAX_STEPS = 1e9  # refused without time.max_steps (time_step)
+
+
 def time_step(case: cfg.Case) -> float:
     """The run's dt: ``time.dt``, or with ``"auto"`` ``time.safety`` x :func:`stable_dt`; a
     ConfigError when it is not a positive number, or longer than the run (time.t_end)."""
@@ -178,6 +181,10 @@ def time_step(case: cfg.Case) -> float:
     if dt > case.time.t_end:
         raise ConfigError(f"{what} is longer than time.t_end = {case.time.t_end!r} s: the run would be one "
                           f"step past its end or none; give a longer time.t_end or a smaller time.dt")
+    steps = case.time.t_end / dt
+    if steps > MAX_STEPS and not case.time.max_steps:  # days at the cheapest step: a slip of magnitude
+        raise ConfigError(f"{what}: time.t_end = {case.time.t_end!r} s would take {steps:.3g} steps, more than "
+                          f"{MAX_STEPS:.0e}; check those values' magnitudes, or cap the run with time.max_steps")
     return dt
 
 
@@ -342,6 +349,11 @@ class Run:
     def __init__(self, case: cfg.Case, outdir, comm=None, resume: bool = False, material=None, initial=None):
         from mpi4py import MPI
 
+        if not isinstance(case, cfg.Case):
+            raise ConfigError(f"case: an fsi.config.Case is required (cfg.load_case(path), cfg.case_from_dict(data)), "
+                              f"got {type(case).__name__}")
+        if not isinstance(outdir, (str, os.PathLike)):
+            raise ConfigError(f"outdir: a folder path is required, got {outdir!r}")
         material = _caller_material(case, material)
         self.case, self.out, self.material = case, Path(outdir), material
         # The case file's own material and initial state ("file.py:name") are loaded now: their
@@ -714,7 +726,9 @@ class Run:
             summary = self._summary()  # the end's writes, too, fail as the steps' do
         except (InstabilityError, SolidSolveError) as e:
             self.write_checkpoint(before)  # the last good state: the failed step was not committed
-            raise type(e)(f"{e}\n(output so far and a checkpoint of step {s.step_index} are in {self.out})") from e
+            again = (f"; another time.dt is another run: start it afresh (-o), as a --resume goes on with the "
+                     f"checkpoint's dt" if "try time.dt" in str(e) else "")
+            raise type(e)(f"{e}\n(output so far and a checkpoint of step {s.step_index} are in {self.out}{again})") from e
         except OSError as e:  # a full disk, a quota: no new checkpoint (it would fail too)
             kept = (f"and its checkpoint of step {self.checkpointed}; make room and continue with --resume "
                     f"{self.out}" if self.checkpointed is not None else "(no checkpoint yet: run it again)")

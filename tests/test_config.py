@@ -38,6 +38,7 @@ def test_collagen_cases_in_cgs():
     ({"solid": {"spacing": 1.5}}, "solid.spacing"),
     ({"solid": {"material": "rubber"}}, "solid.material"),
     ({"ib": {"kernel": "peskin5"}}, "ib.kernel"),
+    ({"ib": {"sample_spacing": 1e-9}}, "ib.sample_spacing"),  # 24 GB of bridge points, then the OOM killer
     ({"time": {"dt": -1e-6}}, "time.dt"),
     ({"time": {"dt": "fast"}}, "time.dt"),
     ({"time": {"t_end": float("nan")}}, "time.t_end"),
@@ -168,3 +169,27 @@ def test_names_and_mesh_files_are_checked_and_strings_round_trip(tmp_path):
 def test_a_blank_name_is_refused():
     with pytest.raises(ConfigError, match="name"):
         cfg.case_from_dict({"name": "   "})
+
+
+def test_the_python_api_refuses_wrong_types_by_name(tmp_path):
+    """Wrong types at the Python API are one ConfigError naming the argument, not an
+    AttributeError deep inside; load_case(5) no longer reads and closes file descriptor 5 (MPI's,
+    in one run: its event loop then logged millions of lines)."""
+    import os
+
+    from fsi.runner import run_case
+
+    with pytest.raises(ConfigError, match=r"^Case\(fluid=\{'n': 32\}\): an fsi.config.FluidConfig is required, got dict"):
+        cfg.Case(fluid={"n": 32})
+    with pytest.raises(ConfigError, match=r"^Case\(time=None\): an fsi.config.TimeConfig is required"):
+        cfg.Case(time=None)
+    with open(tmp_path / "held", "w") as f:
+        fd = f.fileno()
+        with pytest.raises(ConfigError, match=rf"^case file: a path is required, got {fd} \(int\)$"):
+            cfg.load_case(fd)
+        os.fstat(fd)  # still open
+    with pytest.raises(ConfigError, match=r"^case: an fsi.config.Case is required .*got str$"):
+        run_case("x.toml", tmp_path / "o")
+    with pytest.raises(ConfigError, match=r"^outdir: a folder path is required, got None$"):
+        run_case(cfg.Case(), None)
+    assert not (tmp_path / "o").exists()

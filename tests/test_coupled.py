@@ -122,6 +122,22 @@ def test_auto_dt_is_the_stated_fraction_of_the_stability_scale():
     assert case.time.safety * stable_dt(case) == pytest.approx(0.6 * (1 / 128) * math.sqrt(0.9969 / 2.138e7))
 
 
+def test_a_run_of_absurdly_many_steps_is_refused(tmp_path):
+    """time.dt = 1e-300 (or a density of 1e-300 under the auto dt) would be ~1e296 steps: refused
+    naming the values, before any output; with time.max_steps it is the user's to cap."""
+    from fsi.errors import ConfigError
+    from fsi.runner import time_step
+
+    base = cfg.case_to_dict(collagen_case(n=32))
+    for section, key, value in (("time", "dt", 1e-300), ("fluid", "density", 1e-300)):
+        data = {**base, section: {**base[section], key: value}}
+        case = cfg.case_from_dict(data)
+        with pytest.raises(ConfigError, match=r"time.t_end = 2e-05 s would take [0-9.e+]+ steps, more than 1e\+09"):
+            run_case(case, tmp_path / key)
+        assert not (tmp_path / key).exists()
+        capped = cfg.case_from_dict({**data, "time": {**data["time"], "max_steps": 3}})
+        assert time_step(capped) > 0
+
 @pytest.mark.parametrize("dt", [-0.1, 0.0, float("nan"), "0.1"])
 def test_bad_dt_raises_before_anything_moves(dt):
     """A bad dt is refused naming it, before the structure is solved at a new position."""

@@ -288,6 +288,8 @@ def guard_error(tmp_path, case, error):
     assert msg.count(", t = ") == 1  # said once, by the check or by the loop, not by both
     assert data_rows(out / "series.csv") == step + 1
     suggested = float(msg.split("time.dt = ")[1].split()[0].rstrip(","))
+    # That dt is another run (a resume keeps the checkpoint's): the message says so.
+    assert "another time.dt is another run: start it afresh (-o)" in msg, msg
     return msg, step, suggested
 
 
@@ -496,6 +498,20 @@ def test_malformed_case_file_names_line_and_column(tmp_path, line, junk):
     at = int(str(info.value).split("at line ")[1].split(",")[0])
     assert at == line + 1
 
+
+def test_a_case_file_with_a_byte_order_mark_or_not_utf8(tmp_path):
+    """A UTF-8 byte-order mark (some editors write one) reads as the file without it; a byte
+    that is not UTF-8 (Latin-1's é, say) is named with its line and column and the fix, where it
+    was a byte offset."""
+    text = cfg.dumps(cfg.Case())
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    assert cfg.load_case(tmp_path / "bom.toml") == cfg.Case()
+    lines = text.splitlines()
+    lines.insert(3, "# viscosit\u00e9 de l'eau")
+    (tmp_path / "latin.toml").write_bytes("\n".join(lines).encode("latin-1"))
+    with pytest.raises(ConfigError, match=r"latin.toml' is not UTF-8 text: byte 0xe9 at line 4, column 11; "
+                                          r"save it as UTF-8$"):
+        cfg.load_case(tmp_path / "latin.toml")
 
 def test_resume_keeps_the_fields_already_written(tmp_path):
     """A resumed run rewrites only the snapshots after its checkpoint: the solid's and the

@@ -615,11 +615,15 @@ def test_snes_max_it_option_is_the_solids_max_iterations():
     try:
         solid = QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 4, 4), NeoHookean(E=1.0, nu=0.3),
                                  petsc_prefix="cap_", max_iterations=30, max_bisections=0, rtol=1e-14)
+        assert solid.max_iterations == 1
+        # A failure names the options given (they may be its cause, not the case).
+        with pytest.raises(SolidSolveError, match=r"DIVERGED_MAX_IT.*\(PETSc options given: -cap_snes_max_it\)$"):
+            solid.solve(0.2 * (solid.boundary_points - 0.5) ** 2)
+        opts["cap_snes_max_it"] = 0  # no Newton at all: refused, not a failed solve blamed on the case
+        with pytest.raises(ConfigError, match=r"^-cap_snes_max_it = 0: at least 1 is required"):
+            QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 2, 2), NeoHookean(E=1.0, nu=0.3), petsc_prefix="cap_")
     finally:
         opts.delValue("cap_snes_max_it")
-    assert solid.max_iterations == 1
-    with pytest.raises(SolidSolveError, match="DIVERGED_MAX_IT"):
-        solid.solve(0.2 * (solid.boundary_points - 0.5) ** 2)
 
 
 def _gent_readme(F, mu=1.0e6, Jm=50.0, kappa=5.0e6):  # the README's snippet

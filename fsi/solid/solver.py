@@ -497,6 +497,10 @@ class QuasiStaticSolid:
             raise ConfigError(petsc_options.refusal(refused, prefix)) from None
         # -<prefix>snes_max_it wins over max_iterations, which the convergence test reads too.
         self.max_iterations = int(snes.getTolerances()[3])
+        if self.max_iterations < 1:
+            raise ConfigError(f"-{prefix}snes_max_it = {self.max_iterations}: at least 1 is required (Newton "
+                              f"iterates from its predictor)")
+        self._prefix = prefix
         self.snes = snes
 
     # -- SNES callbacks -------------------------------------------------------------
@@ -737,10 +741,12 @@ class QuasiStaticSolid:
         self.newton_iterations = 1 + self.snes.getIterationNumber()
         self.residual_norms = list(self._fnorms)
         if reason <= 0:
+            given = petsc_options.given(self._prefix)  # a -solid_pc_type ilu, say, may be the cause
             raise SolidSolveError(
                 f"solid Newton solve failed: SNES reason {_REASONS.get(reason, reason)} "
                 f"({reason}) after {self.newton_iterations} iterations, residual norms "
-                f"{[f'{r:.3e}' for r in self._fnorms[-4:]]}; worst J = {self._safe_min_j():.4g}")
+                f"{[f'{r:.3e}' for r in self._fnorms[-4:]]}; worst J = {self._safe_min_j():.4g}"
+                + (f" (PETSc options given: {' '.join(given)})" if given else ""))
         # Exactly the prescribed values (Newton leaves them within an ulp or so).
         arr = self.u.x.array
         arr.reshape(-1, self._bs)[self._bc_blocks] = u_b[self._bc_pos]
