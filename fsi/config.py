@@ -302,9 +302,7 @@ class Case:
         _check(fl.scheme == "staggered" or not kernel.staggered_only, "ib", "kernel", self.ib.kernel,
                f'a composite B-spline kernel needs fluid.scheme = "staggered"; with "{fl.scheme}" use one of '
                f"{tuple(k for k, v in _KERNEL_REGISTRY.items() if not v.staggered_only)}")
-        # The kernel reaches width/2 cells beyond a marker (+1 for a staggered shift): keep that
-        # margin inside the box, so the body never meets its own periodic image.
-        margin = (kernel.width / 2 + 1) * fl.h
+        margin = kernel_margin(self)
         for c in so.centre:
             _check(c - extent - margin >= 0 and c + extent + margin <= fl.length, "solid", "centre", so.centre,
                    f"the solid (extent {extent:g} cm) plus a {margin:g} cm kernel margin must lie inside the box "
@@ -312,6 +310,12 @@ class Case:
 
     def replace(self, **sections) -> "Case":
         return dataclasses.replace(self, **sections)
+
+
+def kernel_margin(case: Case) -> float:
+    """The kernel reaches width/2 cells beyond a marker (+1 for a staggered shift): the solid
+    keeps that margin inside the box, so it never meets its own periodic image."""
+    return (_KERNEL_REGISTRY[case.ib.kernel].width / 2 + 1) * case.fluid.h
 
 
 # ---------------------------------------------------------------- reading and writing

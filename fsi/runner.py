@@ -272,7 +272,11 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
     elif so.shape == "cylinder":
         mesh = fe.cylinder_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm)
     else:
-        mesh = fe.load_mesh(so.mesh_file, comm=comm, spacing=spacing)  # a .geo meshed at spacing
+        margin = cfg.kernel_margin(case)
+        try:  # a .geo meshed at spacing
+            mesh = fe.load_mesh(so.mesh_file, comm=comm, spacing=spacing, box=(margin, fl.length - margin, fl.dim))
+        except ConfigError as e:
+            raise ConfigError(f"solid.mesh_file = {so.mesh_file!r}: {e}") from None
     solid = fe.QuasiStaticSolid(mesh, material, degree=so.degree, reuse_jacobian=so.reuse_jacobian,
                                 rtol=so.newton_rtol)
     if own:

@@ -8,6 +8,7 @@ checks (random case files on disk, by hypothesis).
 import dataclasses
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -23,7 +24,7 @@ from fsi import checkpoint
 from fsi import config as cfg
 from fsi.errors import ConfigError, FsiError, InstabilityError, SolidSolveError
 from fsi.io import read_series
-from fsi.runner import COLUMNS, Run, run_case, shape_mode, stable_dt
+from fsi.runner import COLUMNS, Run, build_structure, run_case, shape_mode, stable_dt
 from fsi.structures import enclosed_area
 from fsi.studies import collagen
 
@@ -246,7 +247,6 @@ def test_solid_state_round_trip_is_bitwise():
     """The FE solid's state carries its memory (the last solutions its predictor extrapolates,
     the kept residual, the lagged tangent): a solid restored from it solves the next step
     bitwise as the original."""
-    from fsi.runner import build_structure
 
     case = collagen_case()
     ub_path = []
@@ -710,6 +710,32 @@ def test_geo_mesh_is_scaled_and_a_coarse_one_refused_without_sampling(tmp_path):
     with pytest.raises(ConfigError, match=r"solid\.mesh_file = .*3\.2 h apart.*ib\.sample_spacing = 0"):
         Run(collagen_case(*coarse, "ib.sample_spacing=0"), tmp_path / "b")
 
+
+def test_a_mesh_file_outside_the_box_or_of_another_dimension_is_refused(tmp_path):
+    """solid.mesh_file's geometry is checked against the box (less the kernel's margin) and
+    fluid.dim when it is opened, before a .geo is meshed: Cook's panel (48 x 60, in a 1 cm box)
+    meshed at h/2 for minutes into gigabytes; a disk half outside ran; a 3D box in a 2D case
+    was a traceback after meshing."""
+    from pathlib import Path
+
+    cook = Path(__file__).resolve().parent.parent / "meshes" / "cook.geo"
+    (tmp_path / "half.geo").write_text('SetFactory("OpenCASCADE");\nDisk(1) = {0, 0.5, 0, 0.2};\n'
+                                       "Physical Surface(1) = {1};\n")
+    (tmp_path / "box.geo").write_text('SetFactory("OpenCASCADE");\nBox(1) = {0.4, 0.4, 0.4, 0.2, 0.2, 0.2};\n'
+                                      "Physical Volume(1) = {1};\n")
+    (tmp_path / "inside.geo").write_text('SetFactory("OpenCASCADE");\nDisk(1) = {0.5, 0.5, 0, 0.2};\n'
+                                         "Physical Surface(1) = {1};\n")
+    margin = 3 * (1 / 32)  # peskin4: (4 / 2 + 1) h at n = 32
+    for name, said in ((cook, rf"its geometry spans \[0, 48\] x \[0, 60\], outside \[{margin:.4g}, {1 - margin:.4g}\]"),
+                       (tmp_path / "half.geo", r"its geometry spans \[-0.2, 0.2\] x \[0.3, 0.7\], outside"),
+                       (tmp_path / "box.geo", r"its geometry is 3D, the case 2D \(fluid.dim\)")):
+        case = collagen_case('solid.shape="mesh"', f'solid.mesh_file="{name}"', 'solid.initial="uniform"')
+        with pytest.raises(ConfigError, match=rf"^solid.mesh_file = '{re.escape(str(name))}': {said}"):
+            run_case(case, tmp_path / "out")
+        assert not any((tmp_path / "out").iterdir())
+    inside = collagen_case('solid.shape="mesh"', f'solid.mesh_file="{tmp_path / "inside.geo"}"', 'solid.initial="uniform"')
+    structure, X = build_structure(inside)
+    assert np.allclose(np.linalg.norm(structure.reference_positions - 0.5, axis=1), 0.2)
 
 def test_study_never_reports_an_earlier_studys_summary(tmp_path):
     """A case that fails now is reported failed, not with the summary a previous study left in

@@ -232,14 +232,34 @@ def cylinder_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, length=1.0, axis=(0, 0, 1)
     return _build(comm, 3, build)
 
 
-def load_mesh(path, comm=None, gdim=None, spacing=None):
+class _Outside(ValueError):
+    """The geometry is not where (or of the dimension) the case needs: said as it is."""
+
+
+def _within(gmsh, box):
+    if box is None:
+        return
+    lo, hi, dim = box
+    if gmsh.model.getDimension() != dim:
+        raise _Outside(f"its geometry is {gmsh.model.getDimension()}D, the case {dim}D (fluid.dim)")
+    bb = np.array(gmsh.model.getBoundingBox(-1, -1)).reshape(2, 3)[:, :dim]
+    tol = 1e-12 * (hi - lo)
+    if bb[0].min() < lo - tol or bb[1].max() > hi + tol:
+        spans = " x ".join(f"[{a:.4g}, {b:.4g}]" for a, b in bb.T)
+        raise _Outside(f"its geometry spans {spans}, outside [{lo:.4g}, {hi:.4g}] in every direction (the box "
+                       f"less the kernel's margin): place it in the box, in the case's units (cm)")
+
+
+def load_mesh(path, comm=None, gdim=None, spacing=None, box=None):
     """A mesh from a file: gmsh ``.msh`` (physical groups become tags), a gmsh ``.geo``
     (meshed here; with ``spacing``, uniformly at that size, its own point sizes overridden:
     gmsh caps point sizes at the model's bounding-box diagonal, so a scale factor on them
     would not scale a small geometry's mesh), or any format meshio reads (converted to
     .msh; its ``gmsh:physical`` data become tags).
 
-    ``gdim`` defaults to 2 when every node has z = 0, else 3.
+    ``gdim`` defaults to 2 when every node has z = 0, else 3. ``box = (lo, hi, dim)``: the
+    geometry must be of dimension dim and lie in [lo, hi]^dim, checked before a .geo is meshed
+    (a geometry in metres meshed at a cm-box's spacing would take minutes and gigabytes).
     """
     path = os.fspath(path)
     comm = MPI.COMM_WORLD if comm is None else comm
@@ -258,6 +278,7 @@ def load_mesh(path, comm=None, gdim=None, spacing=None):
         nonlocal gdim
         if ext in (".msh", ".geo"):
             gmsh.open(path)
+            _within(gmsh, box)
             if ext == ".geo":
                 if spacing is not None:
                     gmsh.option.setNumber("Mesh.MeshSizeMin", spacing)
@@ -270,6 +291,7 @@ def load_mesh(path, comm=None, gdim=None, spacing=None):
                 tmp_msh = os.path.join(tmp, "converted.msh")
                 meshio.write(tmp_msh, meshio.read(path), file_format="gmsh22", binary=False)
                 gmsh.open(tmp_msh)
+                _within(gmsh, box)
         if gdim is None:
             _, xyz, _ = gmsh.model.mesh.getNodes()
             gdim = 2 if np.allclose(xyz.reshape(-1, 3)[:, 2], 0.0) else 3
@@ -281,6 +303,8 @@ def load_mesh(path, comm=None, gdim=None, spacing=None):
             try:
                 build(gmsh)
                 error = None
+            except _Outside as e:
+                error = str(e)
             except Exception as e:  # noqa: BLE001
                 error = f"could not read mesh {path}: {e}"
             comm.bcast((error, gdim), root=0)
