@@ -40,11 +40,36 @@ def make_folder(path, flag="-o") -> Path:
         raise FsiError(f"{flag} {path}: cannot write there (no file can be made in it: {e.strerror})") from None
     for f in path.iterdir():
         try:
-            if f.is_file():
+            if f.is_file() and f.name != LOCK:  # closing it would free this process's lock
                 open(f, "r+b").close()
         except OSError as e:
             raise FsiError(f"{flag} {path}: cannot write there ({f}: {e.strerror})") from None
     return path
+
+
+LOCK = ".fsi.lock"
+
+
+def lock_folder(path, flag="-o"):
+    """Hold DIR/.fsi.lock while a run or a study writes in DIR: a second one into the same folder
+    is refused, naming the first's pid, where both ran and each deleted or mixed the other's
+    output. A POSIX record lock: freed when the process ends, however it ends, and the process's
+    own (a Python session's run after a failed one there) never conflict. Returns the open lock."""
+    import fcntl
+
+    f = open(Path(path) / LOCK, "a+")
+    try:
+        fcntl.lockf(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:  # EACCES or EAGAIN: held by another process
+        f.seek(0)
+        pid = f.read().strip() or "?"
+        f.close()
+        raise FsiError(f"{flag} {path}: another fsi run or study is writing there (pid {pid}); wait for it "
+                       f"to end, or give another folder") from None
+    f.truncate(0)
+    f.write(f"{os.getpid()}\n")
+    f.flush()
+    return f
 
 
 class SeriesWriter:

@@ -27,7 +27,7 @@ from fsi.coupling import CoupledSolver
 from fsi.errors import (EXIT_STATUS, ConfigError, FsiError, InstabilityError, Interrupted, SolidSolveError,
                         note_signals)
 from fsi.fluid import NavierStokes, PeriodicGrid
-from fsi.io import (PVDCollection, SeriesWriter, make_folder, oscillation_period, read_series, save_snapshot,
+from fsi.io import (PVDCollection, SeriesWriter, lock_folder, make_folder, oscillation_period, read_series, save_snapshot,
                     write_curve, write_vti)
 from fsi.structures import FESolid, SpringMembrane, enclosed_area, enclosed_volume, initial_displacement
 from fsi.user_code import is_reference
@@ -395,7 +395,13 @@ class Run:
         # A resume is checked (ranks, case) before the set-up. Nothing in the folder changes
         # until the set-up has succeeded: a refused run leaves the earlier one's output whole.
         resumed = self._resumable() if resume else None
-        self._on_rank0(lambda: make_folder(outdir, "--resume" if resume else "-o"))
+        flag = "--resume" if resume else "-o"
+        self._lock = None
+
+        def folder():
+            make_folder(outdir, flag)
+            self._lock = lock_folder(outdir, flag)
+        self._on_rank0(folder)
         self.wall0, self.wall_before = time.perf_counter(), 0.0
         self.grid = PeriodicGrid(fl.n, fl.length, fl.dim)
         if self.comm.size > 1:  # the fluid grid in slabs over the ranks (P = 1: today's serial stepper)
@@ -463,6 +469,9 @@ class Run:
             self._resume(*resumed)  # its last check (the series' length) before anything is written
         else:
             if self.rank == 0:  # the set-up has succeeded: an earlier run's output goes
+                if (self.out / "series.csv").exists():
+                    log.info("%s: %s held an earlier run's output: replaced (--resume %s would have continued it)",
+                             case.name, self.out, self.out)
                 _clear_outputs(self.out)
             self._start(X0)
         if self.rank == 0:  # the folder is this run's from here on

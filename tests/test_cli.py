@@ -499,3 +499,29 @@ def test_a_folder_that_cannot_be_written_is_said_before_the_set_up(tmp_path):
             assert "Traceback" not in out.stderr and "step" not in out.stderr, out.stderr
     finally:
         subprocess.run(["chattr", "-i", *map(str, locked)], check=True)
+
+
+def test_a_second_run_into_a_folder_in_use_is_refused(tmp_path):
+    """Two runs into one -o folder at once: the second is refused naming the first's pid (both
+    ran, the second deleting the first's series, and the first's summary mixing the second's
+    figures); once the first has ended, the folder is free again."""
+    import os
+    import signal
+    import time
+
+    (tmp_path / "c.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "output.fields=false").stdout)
+    first = subprocess.Popen([sys.executable, "-m", "fsi", "run", "c.toml", "-o", "out"], cwd=tmp_path,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (tmp_path / "out" / "series.csv").exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        second = fsi_cli("run", "c.toml", "-o", "out", "--set", "time.max_steps=2", cwd=tmp_path)
+        assert second.returncode == 2, second.stderr
+        assert f"-o out: another fsi run or study is writing there (pid {first.pid})" in second.stderr, second.stderr
+        assert first.poll() is None  # untouched, still running
+    finally:
+        os.kill(first.pid, signal.SIGTERM)
+        first.wait(timeout=120)
+    after = fsi_cli("run", "c.toml", "-o", "out", "--set", "time.max_steps=2", cwd=tmp_path)
+    assert after.returncode == 0 and "held an earlier run's output: replaced" in after.stderr, after.stderr

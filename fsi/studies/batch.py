@@ -19,7 +19,7 @@ from pathlib import Path
 from fsi import config as cfg
 from fsi import petsc_options
 from fsi.errors import EXIT_STATUS, ConfigError, Interrupted, note_signals
-from fsi.io import make_folder
+from fsi.io import lock_folder, make_folder
 
 
 def _error_line(path: Path) -> str:
@@ -81,6 +81,7 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     if resume:
         _same_cases(Path(outdir), folders)
     out = make_folder(outdir)  # once the cases are known to fit in it
+    lock = lock_folder(out)  # held to the end (this frame's): a second study into the same folder is refused
     if before is not None:
         before()
     # Longest first (by step count) keeps the jobs busy to the end.
@@ -111,6 +112,7 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     if failed:
         names = ", ".join(failed)
         echo(f"{len(failed)} case(s) failed: {names}; see their run.log")
+    lock.close()
     return summaries
 
 
