@@ -732,7 +732,7 @@ def test_a_mesh_file_outside_the_box_or_of_another_dimension_is_refused(tmp_path
         case = collagen_case('solid.shape="mesh"', f'solid.mesh_file="{name}"', 'solid.initial="uniform"')
         with pytest.raises(ConfigError, match=rf"^solid.mesh_file = '{re.escape(str(name))}': {said}"):
             run_case(case, tmp_path / "out")
-        assert not any((tmp_path / "out").iterdir())
+        assert [p.name for p in (tmp_path / "out").iterdir()] == [".fsi.lock"]  # nothing of a run's
     inside = collagen_case('solid.shape="mesh"', f'solid.mesh_file="{tmp_path / "inside.geo"}"', 'solid.initial="uniform"')
     structure, X = build_structure(inside)
     assert np.allclose(np.linalg.norm(structure.reference_positions - 0.5, axis=1), 0.2)
