@@ -217,13 +217,17 @@ def cmd_plot(args):
             path, missing = plotting.draw_cases_study(d, names)
             print(f"figure: {path}" + (f" (no output yet: {', '.join(missing)})" if missing else ""))
         elif kind == "compare-schemes" or (kind is None and any((d / scheme).is_dir() for scheme in SCHEMES)):
+            drawn = []
             for scheme in SCHEMES:
                 if (d / scheme).is_dir():
-                    plotting.draw_collagen_study(d / scheme)
+                    drawn += plotting.draw_collagen_study(d / scheme)
             plotting.draw_compare_schemes(d)
+            print(f"figures: {', '.join(str(p) for p in [d / 'fig2_compare_schemes.png', *drawn])}")
         else:
-            plotting.draw_collagen_study(d)
+            print(f"figures: {', '.join(str(p) for p in plotting.draw_collagen_study(d))}")
     except (OSError, ValueError, KeyError, zipfile.BadZipFile, tomllib.TOMLDecodeError) as e:
+        if isinstance(e, OSError) and str(e.filename).endswith(".png"):  # a read-only folder, say
+            raise FsiError(f"fsi plot {d}: cannot write the figures there ({e.filename}: {e.strerror})") from None
         # A damaged or foreign file among the study's: say which, not a traceback.
         raise FsiError(f"fsi plot {d}: cannot read the study's output ({type(e).__name__}: {e})") from None
     return 0

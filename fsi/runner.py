@@ -171,8 +171,10 @@ def time_step(case: cfg.Case) -> float:
     ConfigError when it is not a positive number, or longer than the run (time.t_end)."""
     auto, estimate = case.time.dt == "auto", stable_dt(case)
     dt = case.time.safety * estimate if auto else case.time.dt
-    what = (f"the auto time.dt (time.safety x the stability estimate, from the solid's stiffness, "
-            f"fluid.density and fluid.n) = {dt:.6g} s" if auto else f"time.dt = {dt!r} s")
+    stiffness = "solid.stiffness" if case.solid.kind == "membrane" else "solid.E"
+    what = (f"the auto time.dt (time.safety x the stability estimate, from {stiffness} = "
+            f"{getattr(case.solid, stiffness.split('.')[1]):g}, fluid.density = {case.fluid.density:g} and "
+            f"fluid.n = {case.fluid.n}) = {dt:.6g} s" if auto else f"time.dt = {dt!r} s")
     if not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"{what} is not a positive finite number: check those values' magnitudes")
     if not auto and dt > estimate:  # it may well run (the estimate keeps a margin): say so

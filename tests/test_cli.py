@@ -402,6 +402,33 @@ def test_a_study_stopped_by_a_signal_stops_its_cases(tmp_path):
         assert f"resumed at step {step}," in log.read_text()
 
 
+def test_a_study_stopped_while_its_case_sets_up_says_so(tmp_path):
+    """A study signalled while its case is still in its set-up (a fine mesh being built): the
+    case has no checkpoint, and the study says so (it said every running case stopped after a
+    whole step, with a checkpoint)."""
+    import os
+    import signal
+    import time
+
+    (tmp_path / "a.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=512", "--set", "output.fields=false").stdout)
+    study = subprocess.Popen([sys.executable, "-m", "fsi", "study", "a.toml", "--vary", "solid.E=1e7", "-j", "1",
+                              "-o", "st"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "st" / "a-E=1e7" / "run.log").exists():
+            assert study.poll() is None and time.monotonic() < deadline, "the case did not start"
+            time.sleep(0.05)
+        study.send_signal(signal.SIGTERM)
+        stdout, stderr = study.communicate(timeout=120)
+    finally:
+        if study.poll() is None:
+            os.killpg(study.pid, signal.SIGKILL)
+    assert study.returncode == 143, (stdout, stderr)
+    assert not (tmp_path / "st" / "a-E=1e7" / "checkpoint.npz").exists()
+    assert ("0 running case(s) stopped (after a whole step, with a checkpoint), 1 in their set-up (no checkpoint: "
+            "they start afresh), 0 not started") in stderr, stderr
+
 def test_study_quick_draws_both_figures(tmp_path):
     # The solid's PETSc options reach every case, a value with a space intact (a monitor file).
     monitor = tmp_path / "a folder" / "monitor.txt"
@@ -425,8 +452,17 @@ def test_study_quick_draws_both_figures(tmp_path):
     assert (tmp_path / "study.toml").read_text() == 'kind = "collagen"\n'
     assert not (tmp_path / "fig_energy_ratio.png").exists()
     (tmp_path / "fig1_snapshots.png").unlink()
-    assert fsi_cli("plot", str(tmp_path)).returncode == 0
-    assert (tmp_path / "fig1_snapshots.png").exists()
+    drawn = fsi_cli("plot", str(tmp_path))
+    assert drawn.returncode == 0 and (tmp_path / "fig1_snapshots.png").exists()
+    assert drawn.stdout == f"figures: {tmp_path / 'fig2_energy_ratio.png'}, {tmp_path / 'fig1_snapshots.png'}\n"
+    # A folder the figures cannot be written to: said as a write, not as an unreadable study.
+    subprocess.run(["chattr", "+i", str(tmp_path / "fig2_energy_ratio.png")], check=True)
+    try:
+        locked = fsi_cli("plot", str(tmp_path))
+    finally:
+        subprocess.run(["chattr", "-i", str(tmp_path / "fig2_energy_ratio.png")], check=True)
+    assert locked.returncode == 2 and "cannot write the figures there" in locked.stderr, locked.stderr
+    assert "fig2_energy_ratio.png: Operation not permitted" in locked.stderr, locked.stderr
     # Without case III's snapshots Fig. 1 cannot be drawn: the old one goes, not passed off as new.
     for snap in (tmp_path / "III").glob("snapshot_*.npz"):
         snap.unlink()

@@ -193,3 +193,23 @@ def test_the_python_api_refuses_wrong_types_by_name(tmp_path):
     with pytest.raises(ConfigError, match=r"^outdir: a folder path is required, got None$"):
         run_case(cfg.Case(), None)
     assert not (tmp_path / "o").exists()
+
+
+def test_a_studys_bad_case_names_its_file_and_vary_values(tmp_path):
+    """In a study of several files and --vary values, a bad value is said with the file and the
+    --vary values it came from (the message was the key's alone); a bad auto dt names the
+    values it is made of."""
+    from fsi.runner import time_step
+    from fsi.studies import sweep
+
+    good, bad = tmp_path / "a.toml", tmp_path / "b.toml"
+    good.write_text(cfg.dumps(cfg.Case()))
+    bad.write_text(cfg.dumps(cfg.Case()).replace("viscosity = 0.01", "viscosity = nan"))
+    assert "viscosity = nan" in bad.read_text()
+    with pytest.raises(ConfigError, match=rf"^{re.escape(str(bad))}: fluid.viscosity = nan is invalid"):
+        sweep.cases([good, bad])
+    with pytest.raises(ConfigError, match=rf"^{re.escape(str(good))} \(--vary solid.E=abc\): solid.E = 'abc' is invalid"):
+        sweep.cases([good], vary=["solid.E=1e7,abc"])
+    tiny = cfg.case_from_dict({"solid": {"E": 1e-300}, "time": {"max_steps": 1}})
+    with pytest.raises(ConfigError, match=r"from solid.E = 1e-300, fluid.density = 1 and fluid.n = 128\) = "):
+        time_step(tiny)

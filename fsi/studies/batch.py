@@ -99,9 +99,11 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     finally:
         restore_signals()
     if stop:
-        raise Interrupted(f"study stopped by {signal.Signals(stop['sig']).name}: {len(stopped)} running case(s) "
-                          f"stopped (after a whole step, with a checkpoint), {len(pending)} not started; the "
-                          f"same fsi study command with --resume goes on, keeping the cases done",
+        early = sum(not (out / name / "checkpoint.npz").exists() for name in stopped)  # in their set-up
+        said = f"{len(stopped) - early} running case(s) stopped (after a whole step, with a checkpoint)"
+        said += f", {early} in their set-up (no checkpoint: they start afresh)" if early else ""
+        raise Interrupted(f"study stopped by {signal.Signals(stop['sig']).name}: {said}, {len(pending)} not "
+                          f"started; the same fsi study command with --resume goes on, keeping the cases done",
                           EXIT_STATUS[stop["sig"]])
     summaries: dict[str, list[dict]] = {key: [] for key in sets}
     for key, cases in sets.items():
@@ -171,7 +173,7 @@ def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resum
                 del running[name]
                 if passed and p.returncode in (EXIT_STATUS[stop["sig"]], -stop["sig"]):
                     stopped.append(name)  # by the signal passed on (in its set-up: killed, no checkpoint)
-                    echo(f"case {name} stopped: {_last_line(out / name / 'run.log')}")
+                    echo(f"case {name} stopped: {_last_line(out / name / 'run.log') or 'in its set-up'}")
                 elif p.returncode != 0:
                     failed[name] = _error_line(out / name / "run.log")
                     echo(f"case {name} FAILED (exit {p.returncode}): {failed[name]}")

@@ -56,7 +56,7 @@ def _tag(key: str, value: str) -> str:
     text = value.strip("\"'")
     if len(text) > 32:
         text = f"~{text[-16:]}-{hashlib.sha256(text.encode()).hexdigest()[:8]}"
-    return (key.split(".")[1] + "=" + text).replace("/", "_")
+    return (key.split(".")[-1] + "=" + text).replace("/", "_")
 
 
 def cases(files, overrides=(), vary=()) -> list[tuple[str, cfg.Case]]:
@@ -81,7 +81,13 @@ def cases(files, overrides=(), vary=()) -> list[tuple[str, cfg.Case]]:
         for combo in itertools.product(*(values for _, values in sweeps)):
             name = "-".join([stem] + [_tag(k, v) for k, v in zip(keys, combo)])
             sets = list(overrides) + [f"{k}={v}" for k, v in zip(keys, combo)] + [f"name={cfg._toml_value(name)}"]
-            out.append((f, cfg.load_case(f, sets)))
+            try:
+                out.append((f, cfg.load_case(f, sets)))
+            except ConfigError as e:  # which file, and which --vary values
+                where = "" if repr(str(f)) in str(e) else f"{f}"
+                values = ", ".join(f"{k}={v}" for k, v in zip(keys, combo))
+                where += f" (--vary {values})" if values else ""
+                raise ConfigError(f"{where.strip()}: {e}" if where else str(e)) from None
     names = [c.name for _, c in out]
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:  # distinct values whose names agree ('a/x.py' and 'a_x.py')
