@@ -77,6 +77,13 @@ def _coerce(section, key, value, want):
         _check(isinstance(value, (list, tuple)) and all(_finite(v) for v in value), section, key, value,
                "a list of finite numbers is required")
         return tuple(float(v) for v in value)
+    if want is dict:  # solid.params: name = number (or a list of numbers)
+        _check(isinstance(value, dict) and all(isinstance(k, str) and k.isidentifier() for k in value), section,
+               key, value, "a table of parameter names (Python identifiers) to numbers is required")
+        for k, v in value.items():
+            ok = _finite(v) or (isinstance(v, (list, tuple)) and v and all(_finite(x) for x in v))
+            _check(ok, section, f"{key}.{k}", v, "a finite number or a list of them is required")
+        return {k: float(v) if _finite(v) else [float(x) for x in v] for k, v in value.items()}
     if want == (float | str):  # dt: a number or "auto"
         if isinstance(value, str):
             _check(value == "auto", section, key, value, 'a positive number or "auto" is required')
@@ -125,7 +132,9 @@ class SolidConfig(_Section):
     compression ("uniform", u = -compression (X - c)), none, or a function u(X) of your own
     ("file.py:name": the reference boundary points (M, dim) to their displacements).
     ``material``: a built-in's name, or your own ("file.py:name": a function psi(F), a Material,
-    or a Material subclass, made with E and nu if it takes them).
+    or a Material subclass, made with E and nu if it takes them); ``params``: your own material's
+    parameters (a table of numbers, ``{Jm = 5.0}``; ``--set solid.params.Jm=5``), keyword
+    arguments of its psi(F, ...) or its subclass's __init__.
     ``newton_rtol``: the solid's Newton stops when the out-of-balance interior forces are below
     it times the boundary reactions. Collagen case I, n = 128: 1e-6 moves E/E0 at 1 ms by 1e-6
     against 1e-8, at 3.6 instead of 4.1 iterations a step; 1e-4, at 2.4, by 6e-5, and case V's
@@ -150,6 +159,7 @@ class SolidConfig(_Section):
     compression: float = 0.1
     reuse_jacobian: bool = False
     newton_rtol: float = 1e-6
+    params: dict = field(default_factory=dict)
     stiffness: float = 1.0
     semi_axes: tuple[float, ...] = (0.35, 0.17857142857142858)
 
@@ -183,6 +193,9 @@ class SolidConfig(_Section):
                    'your own is for an FE solid (solid.kind = "fe"); a membrane has its solid.stiffness and '
                    "starts as its solid.semi_axes' ellipse")
         _check(0 <= self.compression < 1, s, "compression", self.compression, "a value in [0, 1) is required")
+        _check(not self.params or is_reference(self.material), s, "params", self.params,
+               'parameters of your own material (solid.material = "file.py:name"); a built-in takes solid.E '
+               "and solid.nu")
         _check(0 < self.newton_rtol < 1, s, "newton_rtol", self.newton_rtol,
                "a tolerance in (0, 1): Newton stops when the interior residual is below it times the reaction")
         _check(self.stiffness > 0, s, "stiffness", self.stiffness, "a positive spring stiffness is required")
@@ -371,13 +384,19 @@ def apply_overrides(data: dict, overrides) -> dict:
         if len(keys) == 1 and keys[0] == "name":
             data["name"] = value
             continue
-        if len(keys) != 2:
-            raise ConfigError(f"--set {text!r}: expected section.key=value")
+        if len(keys) not in (2, 3):
+            raise ConfigError(f"--set {text!r}: expected section.key=value (or section.table.key=value)")
         data.setdefault(keys[0], {})
         if not isinstance(data[keys[0]], dict):
             raise ConfigError(f"--set {text!r}: the case's {keys[0]!r} is not a table of keys, got "
                               f"{data[keys[0]]!r} (a case file's [{keys[0]}] section)")
-        data[keys[0]][keys[1]] = value
+        if len(keys) == 3:  # one entry of a table-valued key: solid.params.Jm=5
+            table = data[keys[0]].get(keys[1], {})
+            if not isinstance(table, dict):
+                raise ConfigError(f"--set {text!r}: {keys[0]}.{keys[1]} is not a table, got {table!r}")
+            data[keys[0]][keys[1]] = {**table, keys[2]: value}
+        else:
+            data[keys[0]][keys[1]] = value
     return data
 
 
@@ -426,6 +445,8 @@ def _toml_value(v):
                              f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c for c in v) + '"'
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):  # an inline table (solid.params; its keys are identifiers)
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
     raise TypeError(type(v))
 
 

@@ -206,6 +206,15 @@ def _warn_odd_choices(case: cfg.Case) -> None:
                     KERNELS[case.ib.kernel].width, width)
 
 
+def case_material(case: cfg.Case):
+    """The case's solid.material as a Material: a built-in made with solid.E and solid.nu, or
+    the user's own ("file.py:name"), with solid.params."""
+    from fsi.solid.materials import as_material
+
+    so = case.solid
+    return as_material(so.material, {"E": so.E, "nu": so.nu}, "solid.material", own=so.params)
+
+
 def _caller_material(case: cfg.Case, material):
     """The caller's own material as a Material (None: the case's), taken in every form a case
     file's solid.material takes (fsi.solid.materials.as_material)."""
@@ -261,7 +270,7 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
 
     comm = comm or MPI.COMM_WORLD
     own = material is not None or is_reference(so.material)
-    material = material if material is not None else fe.make_material(so.material, E=so.E, nu=so.nu)
+    material = material if material is not None else case_material(case)
     if own:  # named in seconds, not after a mesh build that can take minutes
         fe.check_material(material, fl.dim, comm)
     spacing = so.spacing * fl.h
@@ -366,9 +375,7 @@ class Run:
         # errors come before any output.
         so = case.solid
         if material is None and so.kind == "fe" and is_reference(so.material):
-            from fsi.solid import make_material
-
-            material = make_material(so.material, E=so.E, nu=so.nu)
+            material = case_material(case)
         if initial is not None and not callable(initial):
             raise ConfigError(f"initial = {initial!r}: a function u(X) is required (X: the reference boundary "
                               f"points (M, dim); u: their displacements)")

@@ -561,3 +561,34 @@ def test_a_second_run_into_a_folder_in_use_is_refused(tmp_path):
         first.wait(timeout=120)
     after = fsi_cli("run", "c.toml", "-o", "out", "--set", "time.max_steps=2", cwd=tmp_path)
     assert after.returncode == 0 and "held an earlier run's output: replaced" in after.stderr, after.stderr
+
+
+def test_a_users_material_takes_its_parameters_from_the_case(tmp_path):
+    """solid.params: a table of the user's own parameters, given to psi(F, ...) or to a Material
+    subclass's __init__; --set solid.params.Jm=... sets one and --vary compares them (cases named
+    Jm=...); each value is its own energy (their series differ; the same value twice, bitwise
+    alike); a name psi does not take is refused before any run."""
+    from fsi.io import read_series
+
+    (tmp_path / "gent.py").write_text(
+        "import ufl\n"
+        "def gent(F, mu=8.4e6, Jm=50.0, kappa=1.55e7):\n"
+        "    J = ufl.det(F)\n"
+        "    I1 = ufl.tr(F.T * F) * J ** (-2 / 3)\n"
+        "    return -mu / 2 * Jm * ufl.ln(1 - (I1 - 3) / Jm) + kappa / 2 * (J - 1) ** 2\n")
+    (tmp_path / "a.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=2e-5",
+                                             "--set", "output.fields=false", "--set", "solid.material=gent.py:gent",
+                                             "--set", "solid.params.Jm=3", cwd=tmp_path).stdout)
+    assert "params = {Jm = 3.0}" in (tmp_path / "a.toml").read_text()
+    study = fsi_cli("study", "a.toml", "--vary", "solid.params.Jm=3,1e3", "-o", "st", cwd=tmp_path)
+    assert study.returncode == 0, study.stderr
+    one = fsi_cli("run", "a.toml", "-o", "one", cwd=tmp_path)  # Jm = 3 from the file itself
+    assert one.returncode == 0, one.stderr
+    soft, hard, same = (read_series(tmp_path / d / "series.csv")["energy_ratio"]
+                        for d in ("st/a-Jm=3", "st/a-Jm=1e3", "one"))
+    assert np.array_equal(soft, same) and not np.array_equal(soft, hard)
+    bad = fsi_cli("run", "a.toml", "-o", "bad", "--set", "solid.params.Jx=1", cwd=tmp_path)
+    assert bad.returncode == 2 and "solid.params = {'Jm': 3.0, 'Jx': 1.0}: solid.material = 'gent.py:gent': " \
+        "gent(F, ...) does not take them (got an unexpected keyword argument 'Jx')" in bad.stderr, bad.stderr
+    builtin = fsi_cli("case", "I", "--set", "solid.params.Jm=1")
+    assert builtin.returncode == 2 and "solid.params = {'Jm': 1.0} is invalid: parameters of your own" in builtin.stderr

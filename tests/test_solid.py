@@ -806,3 +806,21 @@ def test_a_users_energy_errors_name_the_material(tmp_path):
     with pytest.raises(ConfigError, match=r"Own\(\*\*\{\}\) failed: TypeError: .*'young' and 'poisson' \(a Material "
                                           r"subclass is made with those of the case's E and nu"):
         make_material(f"{tmp_path}/mats.py:Own", E=2.0, nu=0.3)
+
+
+def test_a_users_subclass_takes_solid_params(tmp_path):
+    """solid.params reach a Material subclass's __init__ beside the E and nu it takes; a Material
+    already made takes none, and E or nu among them are refused (they are solid.E, solid.nu)."""
+    from fsi.solid.materials import as_material
+
+    (tmp_path / "g.py").write_text("from fsi.solid import NeoHookean\n"
+                                   "class Gent(NeoHookean):\n    def __init__(self, E, nu, Jm=50.0):\n"
+                                   "        super().__init__(E=E, nu=nu)\n        self.Jm = Jm\n"
+                                   "made = Gent(E=1.0, nu=0.3)\n")
+    gent = as_material(f"{tmp_path}/g.py:Gent", {"E": 2.0, "nu": 0.3}, "solid.material", own={"Jm": 3.0})
+    assert (gent.Jm, gent.mu) == (3.0, NeoHookean(E=2.0, nu=0.3).mu)
+    with pytest.raises(ConfigError, match=r"^solid.params = \{'Jm': 3.0\}: solid.material = '.*g.py:made': made is a "
+                                          r"Material already made"):
+        as_material(f"{tmp_path}/g.py:made", {"E": 2.0, "nu": 0.3}, "solid.material", own={"Jm": 3.0})
+    with pytest.raises(ConfigError, match=r"^solid.params = \{'E': 3.0\}: E and nu are solid.E and solid.nu"):
+        as_material(f"{tmp_path}/g.py:Gent", {"E": 2.0, "nu": 0.3}, "solid.material", own={"E": 3.0})

@@ -8,6 +8,7 @@ material writes a stress by hand. A user's own energy:
     Material(psi=lambda F: ..., name="mine")      # or subclass and define psi
 """
 
+import functools
 import math
 
 import numpy as np
@@ -198,38 +199,58 @@ MATERIALS = {cls.name: cls for cls in
              (NeoHookean, SaintVenantKirchhoff, MooneyRivlin, HolzapfelGasserOgden)}
 
 
-def as_material(obj, params=None, where="material"):
+def as_material(obj, params=None, where="material", own=None):
     """A Material from any way one is given: a Material as it is; a Material subclass made with
     those of ``params`` (the case's E and nu) it takes; a function psi(F) wrapped in a Material
-    named after it; "file.py:name", one of these in a file of the user's; or a built-in's name."""
+    named after it; "file.py:name", one of these in a file of the user's; or a built-in's name.
+    ``own`` (solid.params): keyword arguments of the user's own, for a subclass's __init__ or
+    the function's psi(F, ...)."""
+    import inspect
+
     from fsi import user_code
 
-    params = params or {}
+    params, own = params or {}, own or {}
     if isinstance(obj, str) and not user_code.is_reference(obj):
+        if own:
+            raise ConfigError(f"solid.params = {own}: parameters of your own material (\"file.py:name\"); the "
+                              f"built-in {obj!r} takes solid.E and solid.nu")
         return make_material(obj, **params)
     if isinstance(obj, str):
         where = f"{where} = {obj!r}"
         obj, name = user_code.load(obj, where), obj.rpartition(":")[2]
     else:
         name = getattr(obj, "__name__", repr(obj))
+    if own and set(own) & {"E", "nu"}:
+        raise ConfigError(f"solid.params = {own}: E and nu are solid.E and solid.nu (they set the auto time "
+                          f"step too); give them there")
     if isinstance(obj, Material):
+        if own:
+            raise ConfigError(f"solid.params = {own}: {where}: {name} is a Material already made; parameters go to "
+                              f"a function psi(F, ...) or a Material subclass")
         return obj
     if isinstance(obj, type) and issubclass(obj, Material):
-        import inspect
-
         # With those of the case's E and nu it takes, as the built-ins take both.
         sig = inspect.signature(obj).parameters
         anything = any(p.kind is p.VAR_KEYWORD for p in sig.values())
-        given = {k: v for k, v in params.items() if anything or k in sig}
+        given = {k: v for k, v in params.items() if anything or k in sig} | own
         try:
             return obj(**given)
         except ConfigError as e:
             raise ConfigError(f"{where}: {e}") from None
         except Exception as e:  # the user's own code: whatever it raised, one line
             hint = (" (a Material subclass is made with those of the case's E and nu that its __init__ takes, "
-                    "by those names; give any other parameter a default)" if isinstance(e, TypeError) else "")
+                    "by those names, and solid.params; give any other parameter a default, or a value in "
+                    "solid.params)" if isinstance(e, TypeError) else "")
             raise ConfigError(f"{where}: {name}(**{given}) failed: {type(e).__name__}: {e}{hint}") from None
     if callable(obj) and not isinstance(obj, type):
+        if own:
+            try:
+                inspect.signature(obj).bind(None, **own)
+            except TypeError as e:
+                raise ConfigError(f"solid.params = {own}: {where}: {name}(F, ...) does not take them ({e})") from None
+            except ValueError:  # no signature to check (a builtin): the call will say
+                pass
+            return Material(psi=functools.partial(obj, **own), name=name)
         return Material(psi=obj, name=name)
     raise ConfigError(f"{where}: {name} is {type(obj).__name__}, not a function psi(F), a Material, a Material "
                       f"subclass, \"file.py:name\" naming one, or a built-in's name")

@@ -36,8 +36,9 @@ def parse_vary(text: str) -> tuple[str, list[str]]:
     """``section.key=v1,v2`` -> ("section.key", ["v1", "v2"]), each value once."""
     key, eq, raw = text.partition("=")
     key = ".".join(k.strip() for k in key.split("."))
-    if not eq or key.count(".") != 1 or not all(key.split(".")):
-        raise ConfigError(f"--vary {text!r}: expected section.key=value1,value2,...")
+    if not eq or key.count(".") not in (1, 2) or not all(key.split(".")):
+        raise ConfigError(f"--vary {text!r}: expected section.key=value1,value2,... (or section.table.key=..., "
+                          f"e.g. solid.params.Jm=5,50)")
     values = _split_values(text, raw)
     def same(v):  # a value as the case takes it: 1e7 and 10000000 alike
         x = cfg.parse_override(f"{key}={v}")[1]
@@ -105,13 +106,14 @@ def check_user_code(study_cases) -> None:
     for case in study_cases:
         so = case.solid
         for key, value in (("material", so.material), ("initial", so.initial)):
-            if so.kind != "fe" or not is_reference(value) or (key, value, so.E, so.nu) in seen:
+            params = cfg._toml_value(so.params) if key == "material" else ""
+            if so.kind != "fe" or not is_reference(value) or (key, value, so.E, so.nu, params) in seen:
                 continue
-            seen.add((key, value, so.E, so.nu))
+            seen.add((key, value, so.E, so.nu, params))
             if key == "material":
-                from fsi.solid import make_material
+                from fsi.runner import case_material
 
-                make_material(value, E=so.E, nu=so.nu)
+                case_material(case)
             else:
                 from fsi.runner import initial_state
 
