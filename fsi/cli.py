@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import tomllib
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -30,6 +32,20 @@ def _setup_logging():
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(message)s", datefmt="%H:%M:%S",
                         stream=sys.stderr)
     logging.getLogger("fsi").setLevel(logging.INFO if rank == 0 else logging.WARNING)
+    # distutils, compiling a new form for the JIT, sets the root logger to INFO: its gcc command
+    # lines then came among fsi's messages. Others' messages below WARNING are not shown.
+    for handler in logging.getLogger().handlers:
+        handler.addFilter(lambda r: r.levelno >= logging.WARNING or r.name == "fsi" or r.name.startswith("fsi."))
+    # Warnings through the log (as dolfinx's import makes them anyway), fsi's own (a user's energy
+    # not stress-free, say) as one line each, without fsi's file and source line.
+    logging.captureWarnings(True)
+    here, default = os.path.dirname(os.path.abspath(__file__)), warnings.formatwarning
+
+    def formatwarning(message, category, filename, lineno, line=None):
+        if issubclass(category, UserWarning) and os.path.abspath(filename).startswith(here + os.sep):
+            return f"fsi: warning: {message}"
+        return default(message, category, filename, lineno, line)
+    warnings.formatwarning = formatwarning
 
 
 def cmd_run(args):

@@ -592,3 +592,25 @@ def test_a_users_material_takes_its_parameters_from_the_case(tmp_path):
         "gent(F, ...) does not take them (got an unexpected keyword argument 'Jx')" in bad.stderr, bad.stderr
     builtin = fsi_cli("case", "I", "--set", "solid.params.Jm=1")
     assert builtin.returncode == 2 and "solid.params = {'Jm': 1.0} is invalid: parameters of your own" in builtin.stderr
+
+
+def test_a_new_forms_compilation_is_not_in_the_output(tmp_path):
+    """The JIT's first compilation of a form (here a user's energy with a constant of its own)
+    no longer prints distutils' 'building ...' and gcc command lines among fsi's messages."""
+    import uuid
+
+    value = 1 + int(uuid.uuid4().hex[:8], 16) / 2 ** 40  # a form never compiled before
+    (tmp_path / "mine.py").write_text(f"from fsi.solid import NeoHookean\nbase = NeoHookean(E=2.138e7, nu=0.27)\n"
+                                      f"def psi(F):\n    return {value!r} * base.psi(F)\n")
+    (tmp_path / "c.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.max_steps=1",
+                                             "--set", "output.fields=false").stdout)
+    out = fsi_cli("run", "c.toml", "-o", "out", "--set", "solid.material=mine.py:psi", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "building 'libffcx" not in out.stderr and "gcc" not in out.stderr, out.stderr
+    assert "summary:" in out.stderr  # fsi's own messages still are
+    # fsi's own warnings are one line each, without fsi's file and source line.
+    (tmp_path / "mine.py").write_text("import ufl\ndef forgot(F):\n    return 1e6 * (ufl.tr(F.T * F) - 3)\n")
+    warned = fsi_cli("run", "c.toml", "-o", "out", "--set", "solid.material=mine.py:forgot", cwd=tmp_path)
+    said = [ln for ln in warned.stderr.splitlines() if "fsi: warning: material 'forgot' is not stress-free" in ln]
+    assert len(said) == 1 and "\n\n" not in warned.stderr, warned.stderr
+    assert "UserWarning" not in warned.stderr, warned.stderr
