@@ -206,13 +206,23 @@ def _warn_odd_choices(case: cfg.Case) -> None:
                     KERNELS[case.ib.kernel].width, width)
 
 
-def case_material(case: cfg.Case):
+def case_material(case: cfg.Case, comm=None):
     """The case's solid.material as a Material: a built-in made with solid.E and solid.nu, or
-    the user's own ("file.py:name"), with solid.params."""
+    the user's own ("file.py:name"), with solid.params, its psi checked (fsi.solid.check_material:
+    in seconds, before any mesh is built; its error naming solid.material)."""
+    from fsi.solid import check_material
     from fsi.solid.materials import as_material
 
     so = case.solid
-    return as_material(so.material, {"E": so.E, "nu": so.nu}, "solid.material", own=so.params)
+    material = as_material(so.material, {"E": so.E, "nu": so.nu}, "solid.material", own=so.params)
+    if is_reference(so.material):
+        from mpi4py import MPI
+
+        try:
+            check_material(material, case.fluid.dim, comm or MPI.COMM_WORLD)
+        except ConfigError as e:
+            raise ConfigError(f"solid.material = {so.material!r}: {e}") from None
+    return material
 
 
 def _caller_material(case: cfg.Case, material):
@@ -270,8 +280,9 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
 
     comm = comm or MPI.COMM_WORLD
     own = material is not None or is_reference(so.material)
-    material = material if material is not None else case_material(case)
-    if own:  # named in seconds, not after a mesh build that can take minutes
+    if material is None:
+        material = case_material(case, comm)  # checked there when the case names a file
+    else:  # named in seconds, not after a mesh build that can take minutes
         fe.check_material(material, fl.dim, comm)
     spacing = so.spacing * fl.h
     interior = so.interior_spacing * fl.h if so.interior_spacing else None
@@ -375,7 +386,7 @@ class Run:
         # errors come before any output.
         so = case.solid
         if material is None and so.kind == "fe" and is_reference(so.material):
-            material = case_material(case)
+            material = case_material(case, comm)
         if initial is not None and not callable(initial):
             raise ConfigError(f"initial = {initial!r}: a function u(X) is required (X: the reference boundary "
                               f"points (M, dim); u: their displacements)")

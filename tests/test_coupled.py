@@ -510,3 +510,16 @@ def test_the_spring_membrane_checks_its_arguments():
     for bad in (X[:10], X.T):
         with pytest.raises(ValueError, match=r"X must have the markers' shape \(20, 2\)"):
             membrane.forces(bad)
+
+
+def test_a_bad_energy_in_a_case_file_is_named_by_its_key(tmp_path):
+    """A case file's own energy that is not a scalar: the error names solid.material and the
+    file (it named the function alone), before any output."""
+    from fsi.errors import ConfigError
+
+    (tmp_path / "mine.py").write_text("def vector(F):\n    return F[0, :]\n")
+    case = collagen_case(n=32, material=f"{tmp_path / 'mine.py'}:vector")
+    with pytest.raises(ConfigError, match=rf"^solid.material = '{tmp_path / 'mine.py'}:vector': material 'vector': "
+                                          r"psi\(F\) must be a scalar UFL expression of F, got shape \(3,\)$"):
+        run_case(case, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
