@@ -839,9 +839,12 @@ RESUMABLE_CHANGES = "time.t_end, time.max_steps, the guards ib.max_marker_gap an
 
 
 def physics_changes(then: str, now: str) -> str:
-    """What differs between two :func:`_physics` texts ("key: old then, new now, ..."; "": nothing)."""
+    """What differs between two :func:`_physics` texts ("key: old then, new now, ..."; "": nothing).
+    A key an older fsi did not write (solid.params, say) is no change where ``now`` has its default."""
     old, new = _physics_values(then), _physics_values(now)
-    diff = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
+    default = _physics_values(_physics(cfg.Case()))
+    diff = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k)
+                  and not (k not in old and new.get(k) == default.get(k)))
     return ", ".join(f"{k}: {old.get(k, 'none')} then, {new.get(k, 'none')} now" for k in diff)
 
 

@@ -1,5 +1,6 @@
 """Case files: defaults valid, round trip, unknown keys and bad values refused by name."""
 
+import dataclasses
 import math
 import re
 
@@ -213,3 +214,20 @@ def test_a_studys_bad_case_names_its_file_and_vary_values(tmp_path):
     tiny = cfg.case_from_dict({"solid": {"E": 1e-300}, "time": {"max_steps": 1}})
     with pytest.raises(ConfigError, match=r"from solid.E = 1e-300, fluid.density = 1 and fluid.n = 128\) = "):
         time_step(tiny)
+
+
+def test_a_checkpoint_of_an_older_fsi_without_a_newer_key_resumes(tmp_path):
+    """A key an older fsi's checkpoint does not have (solid.params came later) is no change where
+    the case has its default; a value of it is."""
+    from fsi.runner import _physics, physics_changes
+
+    case = cfg.case_from_dict({"fluid": {"n": 32}})
+    now = _physics(case)
+    older = "\n".join(ln for ln in now.splitlines() if not ln.startswith("solid.params"))
+    assert older != now and physics_changes(older, now) == ""
+    assert physics_changes(now.replace("fluid.n = 32", "fluid.n = 64"), now) == "fluid.n: 64 then, 32 now"
+    (tmp_path / "m.py").write_text("def psi(F, Jm=1.0):\n    pass\n")
+    mine = _physics(dataclasses.replace(case, solid=dataclasses.replace(case.solid, material=f"{tmp_path}/m.py:psi",
+                                                                         params={"Jm": 5.0})))
+    assert physics_changes(older, mine) == 'solid.material: "neo-hookean" then, "file.py:psi" now, ' \
+                                           "solid.params: none then, {Jm = 5.0} now"
