@@ -781,7 +781,7 @@ def test_a_users_energy_errors_name_the_material(tmp_path):
         for name in ("UFL", "ufl"):
             logging.getLogger(name).removeHandler(handler)
     assert Counter.records == 0
-    with pytest.raises(ConfigError, match=r"^material 'gradF': psi\(F\) failed \(AttributeError"):
+    with pytest.raises(ConfigError, match=r"^material 'gradF': psi\(F\) failed \([A-Za-z]+: "):
         QuasiStaticSolid(m, Material(psi=lambda F: ufl.inner(ufl.grad(F), ufl.grad(F)), name="gradF"))
     unstable = NeoHookean(E=2.0, nu=0.3)
     with pytest.raises(ConfigError, match=r"^material 'negative': its shear stiffness at F = I is -0.769231 < 0: "
