@@ -1,3 +1,4 @@
+import os
 import shutil
 import subprocess
 import sys
@@ -19,8 +20,13 @@ def test_help_lists_usage():
     assert "usage: fsi" in out.stdout
 
 
-def fsi_cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "fsi", *args], capture_output=True, text=True, cwd=cwd)
+def fsi_cli(*args, cwd=None, prefix=()):
+    return subprocess.run([*prefix, sys.executable, "-m", "fsi", *args], capture_output=True, text=True, cwd=cwd)
+
+
+# Root ignores file modes; without CAP_DAC_OVERRIDE (dropped from the process's bounding set,
+# which any root may do, in a container too) it keeps to them, as a user does.
+KEEPS_TO_MODES = ["setpriv", "--bounding-set", "-dac_override,-dac_read_search"] if os.geteuid() == 0 else []
 
 
 SERIES_COLUMNS = {"t", "strain_energy", "energy_ratio", "kinetic_energy", "area", "max_speed", "newton_iterations"}
@@ -456,13 +462,13 @@ def test_study_quick_draws_both_figures(tmp_path):
     assert drawn.returncode == 0 and (tmp_path / "fig1_snapshots.png").exists()
     assert drawn.stdout == f"figures: {tmp_path / 'fig2_energy_ratio.png'}, {tmp_path / 'fig1_snapshots.png'}\n"
     # A folder the figures cannot be written to: said as a write, not as an unreadable study.
-    subprocess.run(["chattr", "+i", str(tmp_path / "fig2_energy_ratio.png")], check=True)
+    (tmp_path / "fig2_energy_ratio.png").chmod(0o444)
     try:
-        locked = fsi_cli("plot", str(tmp_path))
+        locked = fsi_cli("plot", str(tmp_path), prefix=KEEPS_TO_MODES)
     finally:
-        subprocess.run(["chattr", "-i", str(tmp_path / "fig2_energy_ratio.png")], check=True)
+        (tmp_path / "fig2_energy_ratio.png").chmod(0o644)
     assert locked.returncode == 2 and "cannot write the figures there" in locked.stderr, locked.stderr
-    assert "fig2_energy_ratio.png: Operation not permitted" in locked.stderr, locked.stderr
+    assert "fig2_energy_ratio.png: Permission denied" in locked.stderr, locked.stderr
     # Without case III's snapshots Fig. 1 cannot be drawn: the old one goes, not passed off as new.
     for snap in (tmp_path / "III").glob("snapshot_*.npz"):
         snap.unlink()
@@ -515,26 +521,26 @@ def test_plot_reads_a_study_still_writing_and_names_damage(tmp_path):
 def test_a_folder_that_cannot_be_written_is_said_before_the_set_up(tmp_path):
     """-o into a folder no file can be made in, --resume of a run whose series cannot be
     written, a study into such a folder: one line naming the folder (and the file), exit 2,
-    before the set-up (they were tracebacks after it). Immutable (chattr +i), as root cannot
-    write there either."""
+    before the set-up (they were tracebacks after it). Read-only modes, kept to (KEEPS_TO_MODES)."""
     (tmp_path / "c.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=2e-5",
                                              "--set", "output.fields=false").stdout)
     first = fsi_cli("run", "c.toml", "-o", "out", "--set", "time.max_steps=2", cwd=tmp_path)
     assert first.returncode == 0, first.stderr
     (tmp_path / "ro").mkdir()
-    locked = [tmp_path / "ro", tmp_path / "out" / "series.csv"]
-    subprocess.run(["chattr", "+i", *map(str, locked)], check=True)
+    (tmp_path / "ro").chmod(0o555)
+    (tmp_path / "out" / "series.csv").chmod(0o444)
     try:
-        for args, said in ((["run", "c.toml", "-o", "ro"], "-o ro: cannot write there (no file can be made in it: Operation not permitted)"),
+        for args, said in ((["run", "c.toml", "-o", "ro"], "-o ro: cannot write there (no file can be made in it: Permission denied)"),
                            (["run", "out/case.toml", "--resume", "out", "--set", "time.max_steps=3"],
-                            "--resume out: cannot write there (out/series.csv: Operation not permitted)"),
+                            "--resume out: cannot write there (out/series.csv: Permission denied)"),
                            (["study", "c.toml", "--vary", "solid.E=1e7,2e7", "-o", "ro"],
-                            "-o ro: cannot write there (no file can be made in it: Operation not permitted)")):
-            out = fsi_cli(*args, cwd=tmp_path)
+                            "-o ro: cannot write there (no file can be made in it: Permission denied)")):
+            out = fsi_cli(*args, cwd=tmp_path, prefix=KEEPS_TO_MODES)
             assert out.returncode == 2 and f"fsi: error: {said}" in out.stderr, (args, out.stderr)
             assert "Traceback" not in out.stderr and "step" not in out.stderr, out.stderr
     finally:
-        subprocess.run(["chattr", "-i", *map(str, locked)], check=True)
+        (tmp_path / "ro").chmod(0o755)
+        (tmp_path / "out" / "series.csv").chmod(0o644)
 
 
 def test_a_second_run_into_a_folder_in_use_is_refused(tmp_path):
