@@ -551,7 +551,9 @@ def test_a_second_run_into_a_folder_in_use_is_refused(tmp_path):
     import signal
     import time
 
-    (tmp_path / "c.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "output.fields=false").stdout)
+    # Long (1 s, ~250 000 steps): still running when the second starts; stopped below.
+    (tmp_path / "c.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "output.fields=false",
+                                             "--set", "time.t_end=1.0").stdout)
     first = subprocess.Popen([sys.executable, "-m", "fsi", "run", "c.toml", "-o", "out"], cwd=tmp_path,
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:

@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -775,12 +776,14 @@ def test_a_users_energy_errors_name_the_material(tmp_path):
     for name in ("UFL", "ufl"):
         logging.getLogger(name).addHandler(handler)
     try:
-        with pytest.raises(ConfigError, match=r"^material 'mathlog': psi\(F\) failed .*not numpy or math\)$"):
-            QuasiStaticSolid(m, Material(psi=lambda F: math.log(ufl.det(F)), name="mathlog"))
+        with warnings.catch_warnings(record=True) as said:  # a later UFL warns instead
+            warnings.simplefilter("always")
+            with pytest.raises(ConfigError, match=r"^material 'mathlog': psi\(F\) failed .*not numpy or math\)$"):
+                QuasiStaticSolid(m, Material(psi=lambda F: math.log(ufl.det(F)), name="mathlog"))
     finally:
         for name in ("UFL", "ufl"):
             logging.getLogger(name).removeHandler(handler)
-    assert Counter.records == 0
+    assert Counter.records == 0 and not said, [str(w.message) for w in said]
     with pytest.raises(ConfigError, match=r"^material 'gradF': psi\(F\) failed \([A-Za-z]+: "):
         QuasiStaticSolid(m, Material(psi=lambda F: ufl.inner(ufl.grad(F), ufl.grad(F)), name="gradF"))
     unstable = NeoHookean(E=2.0, nu=0.3)

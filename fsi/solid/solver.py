@@ -179,13 +179,16 @@ def check_material(material, dim, comm=MPI.COMM_WORLD):
 
 @contextlib.contextmanager
 def _quiet_ufl():
-    """UFL's log below ERROR for a while (its logger is "UFL" in ufl 2022, "ufl" later)."""
+    """UFL's log below ERROR, and its warnings, off for a while (ufl 2022 logs to "UFL"; later
+    ones log to "ufl" or warn)."""
     loggers = [logging.getLogger(n) for n in ("UFL", "ufl")]
     levels = [lg.level for lg in loggers]
     for lg in loggers:
         lg.setLevel(logging.ERROR)
     try:
-        yield
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", module=r"ufl(\.|$)")
+            yield
     finally:
         for lg, level in zip(loggers, levels):
             lg.setLevel(level)
