@@ -117,7 +117,7 @@ def cmd_study(args):
     cases = collagen.cases(quick=args.quick, overrides=args.set)  # validated before any run
     sweep.check_user_code(cases)
     out = Path(args.output)
-    summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options,
+    summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options, hold=True,
                                 before=lambda: _start_record(out, "collagen"), resume=args.resume)
     if not summaries:
         return _none_finished(out)
@@ -152,7 +152,7 @@ def _own_study(args):
     out = Path(args.output)
     for f, case in sources:  # the study writes each case's record there
         _keep_users_case_file(Path(f), out / case.name)
-    summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options,
+    summaries = batch.run_cases(cases, out, jobs=args.jobs, extra_args=args.solid_options, hold=True,
                                 before=lambda: _start_record(out, "cases", cases), resume=args.resume)
     if not summaries:
         return _none_finished(out)
@@ -194,7 +194,7 @@ def _compare_schemes(args):
     sets = collagen.scheme_cases(quick=args.quick, overrides=args.set)  # all validated before any run
     sweep.check_user_code([c for cases in sets.values() for c in cases])
     out = Path(args.output)
-    summaries = batch.run_case_sets(sets, out, jobs=args.jobs, extra_args=args.solid_options,
+    summaries = batch.run_case_sets(sets, out, jobs=args.jobs, extra_args=args.solid_options, hold=True,
                                     before=lambda: _start_record(out, "compare-schemes"), resume=args.resume)
     if not any(summaries.values()):
         return _none_finished(out)

@@ -78,8 +78,8 @@ def _coerce(section, key, value, want):
                "a list of finite numbers is required")
         return tuple(float(v) for v in value)
     if want is dict:  # solid.params: name = number (or a list of numbers)
-        _check(isinstance(value, dict) and all(isinstance(k, str) and k.isidentifier() for k in value), section,
-               key, value, "a table of parameter names (Python identifiers) to numbers is required")
+        _check(isinstance(value, dict) and all(isinstance(k, str) and k.isidentifier() and k.isascii() for k in value),
+               section, key, value, "a table of parameter names (ASCII Python identifiers) to numbers is required")
         for k, v in value.items():
             ok = _finite(v) or (isinstance(v, (list, tuple)) and v and all(_finite(x) for x in v))
             _check(ok, section, f"{key}.{k}", v, "a finite number or a list of them is required")

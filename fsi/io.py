@@ -20,10 +20,11 @@ import numpy as np
 from fsi.errors import FsiError
 
 
-def make_folder(path, flag="-o") -> Path:
-    """``-o``'s folder, made if missing, and known to be writable, with the files in it (a run
-    writes, appends to or removes them); an FsiError naming it and why it cannot be (an empty
-    name, a file of that name, no permission) instead of an OSError's traceback after the set-up."""
+def make_folder(path, flag="-o", own=lambda name: False) -> Path:
+    """``-o``'s folder, made if missing, and known to be writable, with the files in it that
+    ``own(name)`` says a run writes, appends to or removes (others, a README of the user's, are
+    none of its business); an FsiError naming it and why it cannot be (an empty name, a file of
+    that name, no permission) instead of an OSError's traceback after the set-up."""
     if not str(path).strip():
         raise FsiError(f"{flag} '': give a folder name (. for this one)")
     path = Path(path)
@@ -40,7 +41,7 @@ def make_folder(path, flag="-o") -> Path:
         raise FsiError(f"{flag} {path}: cannot write there (no file can be made in it: {e.strerror})") from None
     for f in path.iterdir():
         try:
-            if f.is_file() and f.name != LOCK:  # closing it would free this process's lock
+            if f.is_file() and own(f.name):
                 open(f, "r+b").close()
         except OSError as e:
             raise FsiError(f"{flag} {path}: cannot write there ({f}: {e.strerror})") from None
@@ -48,6 +49,14 @@ def make_folder(path, flag="-o") -> Path:
 
 
 LOCK = ".fsi.lock"
+_LOCKS: dict[str, object] = {}  # folder -> its open lock file, while this process holds it
+
+
+def unlock_folder(path) -> None:
+    """Free :func:`lock_folder`'s lock on ``path`` (if this process holds it)."""
+    f = _LOCKS.pop(os.path.abspath(path), None)
+    if f is not None:
+        f.close()
 
 
 def lock_folder(path, flag="-o"):
@@ -69,6 +78,8 @@ def lock_folder(path, flag="-o"):
     f.truncate(0)
     f.write(f"{os.getpid()}\n")
     f.flush()
+    unlock_folder(path)  # this process's earlier one on it (closing either would free both)
+    _LOCKS[os.path.abspath(path)] = f
     return f
 
 

@@ -16,6 +16,7 @@ import shutil
 import signal
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +28,7 @@ from fsi.coupling import CoupledSolver
 from fsi.errors import (EXIT_STATUS, ConfigError, FsiError, InstabilityError, Interrupted, SolidSolveError,
                         note_signals)
 from fsi.fluid import NavierStokes, PeriodicGrid
-from fsi.io import (PVDCollection, SeriesWriter, lock_folder, make_folder, oscillation_period, read_series, save_snapshot,
+from fsi.io import (PVDCollection, SeriesWriter, lock_folder, make_folder, unlock_folder, oscillation_period, read_series, save_snapshot,
                     write_curve, write_vti)
 from fsi.structures import FESolid, SpringMembrane, enclosed_area, enclosed_volume, initial_displacement
 from fsi.user_code import is_reference
@@ -235,7 +236,8 @@ def _caller_material(case: cfg.Case, material):
     if case.solid.kind != "fe":
         raise ConfigError(f"material = {material!r} is for an FE solid; solid.kind = {case.solid.kind!r} "
                           f"(a membrane has its solid.stiffness)")
-    return as_material(material, {"E": case.solid.E, "nu": case.solid.nu})
+    own = case.solid.params if isinstance(material, str) else None  # a file's, as the case's own would
+    return as_material(material, {"E": case.solid.E, "nu": case.solid.nu}, own=own)
 
 
 def _warn_stiffness(case: cfg.Case, mu):
@@ -301,7 +303,7 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
             raise ConfigError(f"solid.mesh_file = {so.mesh_file!r}: {e}") from None
     solid = fe.QuasiStaticSolid(mesh, material, degree=so.degree, reuse_jacobian=so.reuse_jacobian,
                                 rtol=so.newton_rtol)
-    if own:
+    if own and comm.rank == 0:
         _warn_stiffness(case, solid.shear_modulus)
     structure = FESolid(solid)
     X_ref = structure.reference_positions
@@ -419,7 +421,7 @@ class Run:
         self._lock = None
 
         def folder():
-            make_folder(outdir, flag)
+            make_folder(outdir, flag, own=lambda name: bool(_OUTPUTS.fullmatch(name)) or name in _RECORDS)
             self._lock = lock_folder(outdir, flag)
         self._on_rank0(folder)
         self.wall0, self.wall_before = time.perf_counter(), 0.0
@@ -797,6 +799,7 @@ class Run:
 # What a run writes in its folder (run.log is fsi study's): a fresh run removes an earlier
 # run's, whose checkpoint a --resume would take up and whose snapshots and summary would be
 # read as the new run's.
+_RECORDS = ("case.toml", "run.log")  # written beside the outputs (run.log by a study)
 _OUTPUTS = re.compile(r"(checkpoint\.npz(\.tmp)?|summary\.toml|series\.csv|(fluid|membrane)\.pvd|snapshot_\d{3,}\.npz"
                       r"|fields/(fluid_\d{3,}\.vti|membrane_\d{3,}\.vtu|solid_\d{3,}\.(xdmf|h5)))")
 # The VTX folders beside the XDMF files where dolfinx has ADIOS2 (fsi.solid.output).
@@ -842,6 +845,9 @@ def physics_changes(then: str, now: str) -> str:
     """What differs between two :func:`_physics` texts ("key: old then, new now, ..."; "": nothing).
     A key an older fsi did not write (solid.params, say) is no change where ``now`` has its default."""
     old, new = _physics_values(then), _physics_values(now)
+    if old.get("solid.mesh_file", '""') != '""':  # an older fsi's, relative to the folder it ran from (this one)
+        path = tomllib.loads(f"v = {old['solid.mesh_file']}")["v"]
+        old["solid.mesh_file"] = cfg._toml_value(os.path.abspath(path))
     default = _physics_values(_physics(cfg.Case()))
     diff = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k)
                   and not (k not in old and new.get(k) == default.get(k)))
@@ -869,4 +875,8 @@ def run_case(case: cfg.Case, outdir, comm=None, resume: bool = False, material=N
     time step (the solid's wave speed sqrt(E / rho)): give its small-strain values there.
     ``initial``: a function u(X) of your own (the reference boundary points (M, dim) to their
     displacements) instead of the case's solid.initial."""
-    return Run(case, outdir, comm, resume=resume, material=material, initial=initial).execute()
+    try:
+        return Run(case, outdir, comm, resume=resume, material=material, initial=initial).execute()
+    finally:  # a failed run too: its --resume, from another process, must find the folder free
+        if isinstance(outdir, (str, os.PathLike)):
+            unlock_folder(outdir)

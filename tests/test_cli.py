@@ -526,6 +526,11 @@ def test_a_folder_that_cannot_be_written_is_said_before_the_set_up(tmp_path):
                                              "--set", "output.fields=false").stdout)
     first = fsi_cli("run", "c.toml", "-o", "out", "--set", "time.max_steps=2", cwd=tmp_path)
     assert first.returncode == 0, first.stderr
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "README.txt").write_text("my notes\n")
+    (tmp_path / "mine" / "README.txt").chmod(0o444)  # not fsi's: no reason to refuse the folder
+    ok = fsi_cli("run", "c.toml", "-o", "mine", "--set", "time.max_steps=1", cwd=tmp_path, prefix=KEEPS_TO_MODES)
+    assert ok.returncode == 0, ok.stderr
     (tmp_path / "ro").mkdir()
     (tmp_path / "ro").chmod(0o555)
     (tmp_path / "out" / "series.csv").chmod(0o444)
@@ -538,6 +543,13 @@ def test_a_folder_that_cannot_be_written_is_said_before_the_set_up(tmp_path):
             out = fsi_cli(*args, cwd=tmp_path, prefix=KEEPS_TO_MODES)
             assert out.returncode == 2 and f"fsi: error: {said}" in out.stderr, (args, out.stderr)
             assert "Traceback" not in out.stderr and "step" not in out.stderr, out.stderr
+        # A case folder of a study that cannot be written: one line before any case runs.
+        study = ["study", "c.toml", "--vary", "solid.E=1e7", "-o", "st", "--set", "time.max_steps=1"]
+        assert fsi_cli(*study, cwd=tmp_path).returncode == 0
+        (tmp_path / "st" / "c-E=1e7" / "case.toml").chmod(0o444)
+        again = fsi_cli(*study, cwd=tmp_path, prefix=KEEPS_TO_MODES)
+        assert again.returncode == 2 and f"cannot write there ({Path('st') / 'c-E=1e7' / 'case.toml'}: Permission " \
+            "denied)" in again.stderr and "Traceback" not in again.stderr, again.stderr
     finally:
         (tmp_path / "ro").chmod(0o755)
         (tmp_path / "out" / "series.csv").chmod(0o644)
@@ -622,3 +634,40 @@ def test_a_new_forms_compilation_is_not_in_the_output(tmp_path):
     said = [ln for ln in warned.stderr.splitlines() if "fsi: warning: material 'forgot' is not stress-free" in ln]
     assert len(said) == 1 and "\n\n" not in warned.stderr, warned.stderr
     assert "UserWarning" not in warned.stderr, warned.stderr
+
+
+def _lock_is_free(folder) -> bool:
+    """Whether another process may take ``folder``'s lock (fsi.io.lock_folder) now."""
+    probe = ("import fcntl, sys\nf = open(sys.argv[1], 'a+')\n"
+             "try:\n    fcntl.lockf(f, fcntl.LOCK_EX | fcntl.LOCK_NB)\n    print('free')\n"
+             "except OSError:\n    print('held')\n")
+    out = subprocess.run([sys.executable, "-c", probe, str(Path(folder) / ".fsi.lock")], capture_output=True,
+                         text=True, check=True)
+    return out.stdout.strip() == "free"
+
+
+def test_a_failed_run_and_a_study_free_their_folders_lock(tmp_path):
+    """A run that fails in a Python session frees its folder's lock at once (it was held while
+    the exception lived, so the --resume its message suggests was refused from a shell); a study
+    holds its lock to its end, and with hold=True (fsi study: its table and figures are written
+    after) until the caller frees it."""
+    from fsi import config as cfg
+    from fsi.errors import InstabilityError
+    from fsi.io import unlock_folder
+    from fsi.runner import run_case
+    from fsi.studies import batch, collagen
+
+    case = cfg.case_from_dict(cfg.apply_overrides(collagen.case_data(collagen.TABLE1[0]), [
+        "fluid.n=32", "time.dt=5e-5", "time.t_end=1e-3", "output.fields=false"]))
+    with pytest.raises(InstabilityError) as failed:
+        run_case(case, tmp_path / "run")
+    assert _lock_is_free(tmp_path / "run")  # while `failed` still holds the exception
+    membrane = cfg.case_from_dict({"name": "m", "fluid": {"n": 32, "viscosity": 0.01},
+                                   "solid": {"kind": "membrane"}, "time": {"t_end": 0.01},
+                                   "output": {"fields": False}})
+    batch.run_cases([membrane], tmp_path / "st", poll=0.1, echo=lambda *a: None)
+    assert _lock_is_free(tmp_path / "st")
+    batch.run_cases([membrane], tmp_path / "held", poll=0.1, echo=lambda *a: None, hold=True)
+    assert not _lock_is_free(tmp_path / "held")
+    unlock_folder(tmp_path / "held")
+    assert _lock_is_free(tmp_path / "held")

@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import os
 import re
 
 import pytest
@@ -40,6 +41,7 @@ def test_collagen_cases_in_cgs():
     ({"solid": {"material": "rubber"}}, "solid.material"),
     ({"ib": {"kernel": "peskin5"}}, "ib.kernel"),
     ({"ib": {"sample_spacing": 1e-9}}, "ib.sample_spacing"),  # 24 GB of bridge points, then the OOM killer
+    ({"solid": {"params": {"\u03bc": 1.0}}}, "solid.params"),  # not a TOML bare key: the record would not load
     ({"time": {"dt": -1e-6}}, "time.dt"),
     ({"time": {"dt": "fast"}}, "time.dt"),
     ({"time": {"t_end": float("nan")}}, "time.t_end"),
@@ -226,6 +228,12 @@ def test_a_checkpoint_of_an_older_fsi_without_a_newer_key_resumes(tmp_path):
     older = "\n".join(ln for ln in now.splitlines() if not ln.startswith("solid.params"))
     assert older != now and physics_changes(older, now) == ""
     assert physics_changes(now.replace("fluid.n = 32", "fluid.n = 64"), now) == "fluid.n: 64 then, 32 now"
+    # An older fsi's relative solid.mesh_file (from the folder it ran in, this one) is the record's absolute one.
+    (tmp_path / "disk.geo").write_text("")
+    meshed = _physics(dataclasses.replace(case, solid=dataclasses.replace(case.solid, shape="mesh",
+                                                                           mesh_file=str(tmp_path / "disk.geo"))))
+    relative = meshed.replace(f'"{tmp_path / "disk.geo"}"', f'"{os.path.relpath(tmp_path / "disk.geo")}"')
+    assert relative != meshed and physics_changes(relative, meshed) == ""
     (tmp_path / "m.py").write_text("def psi(F, Jm=1.0):\n    pass\n")
     mine = _physics(dataclasses.replace(case, solid=dataclasses.replace(case.solid, material=f"{tmp_path}/m.py:psi",
                                                                          params={"Jm": 5.0})))

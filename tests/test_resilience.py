@@ -243,6 +243,23 @@ def test_resume_refuses_another_case_or_no_checkpoint(tmp_path):
 
 
 @pytest.mark.mpi
+def test_a_stiff_users_material_is_warned_about_once(caplog):
+    """The stiffness warning of a user's energy comes from rank 0 alone (under mpirun each rank
+    said it), as the run's other warnings do."""
+    import logging
+
+    from mpi4py import MPI
+
+    from fsi.solid import NeoHookean
+
+    case = collagen_case()
+    stiff = NeoHookean(E=24 * case.solid.E, nu=case.solid.nu)
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        build_structure(case, material=stiff.psi)
+    said = [r for r in caplog.records if "shear stiffness at F = I" in r.message]
+    assert len(said) == (1 if MPI.COMM_WORLD.rank == 0 else 0), said
+
+@pytest.mark.mpi
 def test_solid_state_round_trip_is_bitwise():
     """The FE solid's state carries its memory (the last solutions its predictor extrapolates,
     the kept residual, the lagged tangent): a solid restored from it solves the next step
@@ -726,7 +743,7 @@ def test_a_mesh_file_outside_the_box_or_of_another_dimension_is_refused(tmp_path
     (tmp_path / "inside.geo").write_text('SetFactory("OpenCASCADE");\nDisk(1) = {0.5, 0.5, 0, 0.2};\n'
                                          "Physical Surface(1) = {1};\n")
     margin = 3 * (1 / 32)  # peskin4: (4 / 2 + 1) h at n = 32
-    for name, said in ((cook, rf"its geometry spans \[0, 48\] x \[0, 60\], outside \[{margin:.4g}, {1 - margin:.4g}\]"),
+    for name, said in ((cook, rf"its geometry spans \[0, 48\] x \[0, 60\], outside \[{margin:.6g}, {1 - margin:.6g}\]"),
                        (tmp_path / "half.geo", r"its geometry spans \[-0.2, 0.2\] x \[0.3, 0.7\], outside"),
                        (tmp_path / "box.geo", r"its geometry is 3D, the case 2D \(fluid.dim\)")):
         case = collagen_case('solid.shape="mesh"', f'solid.mesh_file="{name}"', 'solid.initial="uniform"')
@@ -736,6 +753,11 @@ def test_a_mesh_file_outside_the_box_or_of_another_dimension_is_refused(tmp_path
     inside = collagen_case('solid.shape="mesh"', f'solid.mesh_file="{tmp_path / "inside.geo"}"', 'solid.initial="uniform"')
     structure, X = build_structure(inside)
     assert np.allclose(np.linalg.norm(structure.reference_positions - 0.5, axis=1), 0.2)
+    # A disk touching the margin, as the built-in disk may: OpenCASCADE pads its box by 1e-7.
+    (tmp_path / "edge.geo").write_text(f'SetFactory("OpenCASCADE");\nDisk(1) = {{0.5, 0.5, 0, {0.5 - margin!r}}};\n'
+                                       "Physical Surface(1) = {1};\n")
+    build_structure(collagen_case('solid.shape="mesh"', f'solid.mesh_file="{tmp_path / "edge.geo"}"',
+                                  'solid.initial="uniform"'))
 
 def test_study_never_reports_an_earlier_studys_summary(tmp_path):
     """A case that fails now is reported failed, not with the summary a previous study left in

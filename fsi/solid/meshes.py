@@ -243,10 +243,10 @@ def _within(gmsh, box):
     if gmsh.model.getDimension() != dim:
         raise _Outside(f"its geometry is {gmsh.model.getDimension()}D, the case {dim}D (fluid.dim)")
     bb = np.array(gmsh.model.getBoundingBox(-1, -1)).reshape(2, 3)[:, :dim]
-    tol = 1e-12 * (hi - lo)
+    tol = 1e-6 * (hi - lo)  # OpenCASCADE pads its bounding boxes by 1e-7
     if bb[0].min() < lo - tol or bb[1].max() > hi + tol:
-        spans = " x ".join(f"[{a:.4g}, {b:.4g}]" for a, b in bb.T)
-        raise _Outside(f"its geometry spans {spans}, outside [{lo:.4g}, {hi:.4g}] in every direction (the box "
+        spans = " x ".join(f"[{a:.6g}, {b:.6g}]" for a, b in bb.T)
+        raise _Outside(f"its geometry spans {spans}, outside [{lo:.6g}, {hi:.6g}] in every direction (the box "
                        f"less the kernel's margin): place it in the box, in the case's units (cm)")
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 from fsi import config as cfg
 from fsi import petsc_options
 from fsi.errors import EXIT_STATUS, ConfigError, Interrupted, note_signals
-from fsi.io import lock_folder, make_folder
+from fsi.io import lock_folder, make_folder, unlock_folder
 
 
 def _error_line(path: Path) -> str:
@@ -53,22 +53,21 @@ def _unused_options_line(path: Path) -> str:
 
 
 def run_cases(cases: list[cfg.Case], outdir, jobs: int = 2, poll: float = 2.0, echo=print,
-              extra_args=(), before=None, resume=False) -> list[dict]:
+              extra_args=(), before=None, resume=False, hold=False) -> list[dict]:
     """Run ``cases``, each in ``outdir/<case name>``; their summaries, in the cases' order."""
-    return run_case_sets({"": cases}, outdir, jobs, poll, echo, extra_args, before, resume)[""]
+    return run_case_sets({"": cases}, outdir, jobs, poll, echo, extra_args, before, resume, hold)[""]
 
 
 def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: float = 2.0,
-                  echo=print, extra_args=(), before=None, resume=False) -> dict[str, list[dict]]:
+                  echo=print, extra_args=(), before=None, resume=False, hold=False) -> dict[str, list[dict]]:
     """Run several sets of cases side by side, set ``key``'s in ``outdir/key/<case name>`` (``""``:
     straight in ``outdir``), up to ``jobs`` at once over all sets; the summaries per set.
     ``extra_args`` (command-line words, e.g. the solid's PETSc options) end each case's
     ``fsi run`` command line; ``before()`` is called once the folder is made, before any case.
     ``resume``: a case whose folder holds its summary under the same record is kept as it is; one
     with a checkpoint goes on from it (``fsi run --resume``, which refuses another case's); the
-    others run afresh."""
-    from fsi.runner import time_step
-
+    others run afresh. The study holds ``outdir``'s lock (fsi.io.lock_folder) while it runs, and
+    with ``hold`` after it returns too (fsi study's table and figures are written then)."""
     def folder(key, case):  # where a case runs, relative to outdir
         return str(Path(key) / case.name) if key else case.name
 
@@ -81,7 +80,20 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     if resume:
         _same_cases(Path(outdir), folders)
     out = make_folder(outdir)  # once the cases are known to fit in it
-    lock = lock_folder(out)  # held to the end (this frame's): a second study into the same folder is refused
+    lock_folder(out)  # a second study into the same folder is refused
+    try:
+        return _run_sets(sets, folders, folder, out, jobs, poll, echo, extra_args, before, resume)
+    finally:
+        if not hold:
+            unlock_folder(out)
+
+
+def _run_sets(sets, folders, folder, out, jobs, poll, echo, extra_args, before, resume):
+    from fsi.runner import time_step
+
+    for name, _ in folders:  # a case folder fsi cannot write in: said now, not as a traceback mid-study
+        if (out / name).exists():
+            make_folder(out / name, own=lambda f: f in ("case.toml", "run.log", "summary.toml"))
     if before is not None:
         before()
     # Longest first (by step count) keeps the jobs busy to the end.
@@ -114,7 +126,6 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     if failed:
         names = ", ".join(failed)
         echo(f"{len(failed)} case(s) failed: {names}; see their run.log")
-    lock.close()
     return summaries
 
 
