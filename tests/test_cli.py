@@ -348,6 +348,11 @@ def test_a_study_resumes(tmp_path):
     more = fsi_cli(*study, "solid.E=1e7,4e7,2e7", "-o", "cut", "--set", "time.max_steps=0", "--resume", cwd=tmp_path)
     assert more.returncode == 0, more.stderr
     assert "case a-E=1e7 done before: kept" in more.stdout and "case a-E=4e7 done before: kept" in more.stdout
+    # A case an older fsi recorded (without the keys added since) is kept too, not run again.
+    old = tmp_path / "cut" / "a-E=1e7" / "case.toml"
+    old.write_text(old.read_text().replace("params = {}\n", ""))
+    kept = fsi_cli(*study, "solid.E=1e7,4e7,2e7", "-o", "cut", "--set", "time.max_steps=0", "--resume", cwd=tmp_path)
+    assert kept.returncode == 0 and "case a-E=1e7 done before: kept" in kept.stdout, kept.stdout
     assert "case a-E=2e7 done\n" in more.stdout and "a-E=2e7 " in more.stdout.split("wall (s)")[1]
     # Another case under --resume is refused before anything changes (the cases' records and
     # summaries had been replaced before each case's own resume refused it).

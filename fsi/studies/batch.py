@@ -129,6 +129,19 @@ def _run_sets(sets, folders, folder, out, jobs, poll, echo, extra_args, before, 
     return summaries
 
 
+def _same_record(record: Path, text: str) -> bool:
+    """Whether the case record ``record`` is ``text``: as written, or as this fsi writes what it
+    says (an older fsi's record lacks the keys added since)."""
+    if not record.exists():
+        return False
+    if record.read_text() == text:
+        return True
+    try:
+        return cfg.dumps(cfg.load_case(record), record=True) == text
+    except ConfigError:
+        return False
+
+
 def _same_cases(out: Path, folders):
     """--resume: refuse, before anything in ``out`` changes, when a case there that finished or
     has a checkpoint was another case (its record's physics differ: a resume of it would fail,
@@ -167,7 +180,7 @@ def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resum
             d = out / name
             d.mkdir(parents=True, exist_ok=True)
             record, text = d / "case.toml", cfg.dumps(case, record=True)
-            if resume and (d / "summary.toml").exists() and record.exists() and record.read_text() == text:
+            if resume and (d / "summary.toml").exists() and _same_record(record, text):
                 echo(f"case {name} done before: kept")
                 continue
             again = resume and (d / "checkpoint.npz").exists()
