@@ -63,7 +63,8 @@ def lock_folder(path, flag="-o"):
     """Hold DIR/.fsi.lock while a run or a study writes in DIR: a second one into the same folder
     is refused, naming the first's pid, where both ran and each deleted or mixed the other's
     output. A POSIX record lock: freed when the process ends, however it ends, and the process's
-    own (a Python session's run after a failed one there) never conflict. Returns the open lock."""
+    own (a Python session's run after a failed one there) never conflict. Held until
+    :func:`unlock_folder` or the process's end."""
     import fcntl
 
     f = open(Path(path) / LOCK, "a+")
@@ -80,7 +81,6 @@ def lock_folder(path, flag="-o"):
     f.flush()
     unlock_folder(path)  # this process's earlier one on it (closing either would free both)
     _LOCKS[os.path.abspath(path)] = f
-    return f
 
 
 class SeriesWriter:

@@ -28,8 +28,8 @@ from fsi.coupling import CoupledSolver
 from fsi.errors import (EXIT_STATUS, ConfigError, FsiError, InstabilityError, Interrupted, SolidSolveError,
                         note_signals)
 from fsi.fluid import NavierStokes, PeriodicGrid
-from fsi.io import (PVDCollection, SeriesWriter, lock_folder, make_folder, unlock_folder, oscillation_period, read_series, save_snapshot,
-                    write_curve, write_vti)
+from fsi.io import (PVDCollection, SeriesWriter, lock_folder, make_folder, oscillation_period, read_series,
+                    save_snapshot, unlock_folder, write_curve, write_vti)
 from fsi.structures import FESolid, SpringMembrane, enclosed_area, enclosed_volume, initial_displacement
 from fsi.user_code import is_reference
 
@@ -172,10 +172,10 @@ def time_step(case: cfg.Case) -> float:
     ConfigError when it is not a positive number, or longer than the run (time.t_end)."""
     auto, estimate = case.time.dt == "auto", stable_dt(case)
     dt = case.time.safety * estimate if auto else case.time.dt
-    stiffness = "solid.stiffness" if case.solid.kind == "membrane" else "solid.E"
-    what = (f"the auto time.dt (time.safety x the stability estimate, from {stiffness} = "
-            f"{getattr(case.solid, stiffness.split('.')[1]):g}, fluid.density = {case.fluid.density:g} and "
-            f"fluid.n = {case.fluid.n}) = {dt:.6g} s" if auto else f"time.dt = {dt!r} s")
+    so = case.solid
+    stiffness = f"solid.stiffness = {so.stiffness:g}" if so.kind == "membrane" else f"solid.E = {so.E:g}"
+    what = (f"the auto time.dt (time.safety x the stability estimate, from {stiffness}, fluid.density = "
+            f"{case.fluid.density:g} and fluid.n = {case.fluid.n}) = {dt:.6g} s" if auto else f"time.dt = {dt!r} s")
     if not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"{what} is not a positive finite number: check those values' magnitudes")
     if not auto and dt > estimate:  # it may well run (the estimate keeps a margin): say so
@@ -418,11 +418,10 @@ class Run:
         # until the set-up has succeeded: a refused run leaves the earlier one's output whole.
         resumed = self._resumable() if resume else None
         flag = "--resume" if resume else "-o"
-        self._lock = None
 
-        def folder():
+        def folder():  # held until run_case ends (fsi.io.unlock_folder)
             make_folder(outdir, flag, own=lambda name: bool(_OUTPUTS.fullmatch(name)) or name in _RECORDS)
-            self._lock = lock_folder(outdir, flag)
+            lock_folder(outdir, flag)
         self._on_rank0(folder)
         self.wall0, self.wall_before = time.perf_counter(), 0.0
         self.grid = PeriodicGrid(fl.n, fl.length, fl.dim)
@@ -845,9 +844,9 @@ def physics_changes(then: str, now: str) -> str:
     """What differs between two :func:`_physics` texts ("key: old then, new now, ..."; "": nothing).
     A key an older fsi did not write (solid.params, say) is no change where ``now`` has its default."""
     old, new = _physics_values(then), _physics_values(now)
-    if old.get("solid.mesh_file", '""') != '""':  # an older fsi's, relative to the folder it ran from (this one)
+    if "solid.mesh_file" in old:  # an older fsi's, relative to the folder it ran from (this one)
         path = tomllib.loads(f"v = {old['solid.mesh_file']}")["v"]
-        old["solid.mesh_file"] = cfg._toml_value(os.path.abspath(path))
+        old["solid.mesh_file"] = cfg._toml_value(cfg.absolute_files({"mesh_file": path})["mesh_file"])
     default = _physics_values(_physics(cfg.Case()))
     diff = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k)
                   and not (k not in old and new.get(k) == default.get(k)))
