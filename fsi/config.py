@@ -22,7 +22,10 @@ from fsi.user_code import is_reference
 
 KERNELS = tuple(_KERNEL_REGISTRY)
 SCHEMES = ("collocated", "staggered")
-MATERIALS = ("neo-hookean", "saint-venant-kirchhoff", "mooney-rivlin")
+# The built-in materials, each with the solid.params it takes besides solid.E and solid.nu
+# (required, optional): the names of its __init__'s keywords (fsi.solid.materials).
+MATERIALS = {"neo-hookean": ((), ()), "saint-venant-kirchhoff": ((), ()), "mooney-rivlin": ((), ("c01_fraction",)),
+             "holzapfel-gasser-ogden": (("k1", "k2", "fibres"), ("dispersion", "tension_only"))}
 INITIAL_STATES = ("seed", "ellipse", "uniform", "none")
 
 
@@ -58,6 +61,20 @@ class _Section:
         pass
 
 
+def _param(v, depth):
+    """A solid.params value as fsi keeps it (numbers as floats), or None if it is none: a number,
+    a bool, or a nonempty list of them ``depth`` deep (a fibre direction, a list of those)."""
+    if isinstance(v, bool):
+        return v if depth == 2 else None  # a flag, not an entry of a list
+    if _finite(v):
+        return float(v)
+    if depth and isinstance(v, (list, tuple)) and v:
+        items = [_param(x, depth - 1) for x in v]
+        if all(x is not None and not isinstance(x, bool) for x in items) and len({isinstance(x, list) for x in items}) == 1:
+            return items
+    return None
+
+
 def _coerce(section, key, value, want):
     """Accept TOML's natural spellings (int for float, list for tuple); refuse the rest."""
     origin = typing.get_origin(want)
@@ -77,13 +94,13 @@ def _coerce(section, key, value, want):
         _check(isinstance(value, (list, tuple)) and all(_finite(v) for v in value), section, key, value,
                "a list of finite numbers is required")
         return tuple(float(v) for v in value)
-    if want is dict:  # solid.params: name = number (or a list of numbers)
+    if want is dict:  # solid.params: name = number, true/false, or a list of numbers (or of lists of them)
         _check(isinstance(value, dict) and all(isinstance(k, str) and k.isidentifier() and k.isascii() for k in value),
                section, key, value, "a table of parameter names (ASCII Python identifiers) to numbers is required")
         for k, v in value.items():
-            ok = _finite(v) or (isinstance(v, (list, tuple)) and v and all(_finite(x) for x in v))
-            _check(ok, section, f"{key}.{k}", v, "a finite number or a list of them is required")
-        return {k: float(v) if _finite(v) else [float(x) for x in v] for k, v in value.items()}
+            _check(_param(v, 2) is not None, section, f"{key}.{k}", v,
+                   "a finite number, true or false, or a list of numbers (or of lists of them) is required")
+        return {k: _param(v, 2) for k, v in value.items()}
     if want == (float | str):  # dt: a number or "auto"
         if isinstance(value, str):
             _check(value == "auto", section, key, value, 'a positive number or "auto" is required')
@@ -132,9 +149,12 @@ class SolidConfig(_Section):
     compression ("uniform", u = -compression (X - c)), none, or a function u(X) of your own
     ("file.py:name": the reference boundary points (M, dim) to their displacements).
     ``material``: a built-in's name, or your own ("file.py:name": a function psi(F), a Material,
-    or a Material subclass, made with E and nu if it takes them); ``params``: your own material's
-    parameters (a table of numbers, ``{Jm = 5.0}``; ``--set solid.params.Jm=5``), keyword
-    arguments of its psi(F, ...) or its subclass's __init__.
+    or a Material subclass, made with E and nu if it takes them); ``params``: the material's
+    parameters besides E and nu (a table of numbers, flags and lists, ``{Jm = 5.0}``;
+    ``--set solid.params.Jm=5``): keyword arguments of your own psi(F, ...) or subclass's
+    __init__, or a built-in's (MATERIALS: mooney-rivlin's c01_fraction; holzapfel-gasser-ogden's
+    k1 (dyn/cm^2), k2, fibres (unit reference directions, ``[[1, 1], [1, -1]]``), dispersion,
+    tension_only).
     ``newton_rtol``: the solid's Newton stops when the out-of-balance interior forces are below
     it times the boundary reactions. Collagen case I, n = 128: 1e-6 moves E/E0 at 1 ms by 1e-6
     against 1e-8, at 3.6 instead of 4.1 iterations a step; 1e-4, at 2.4, by 6e-5, and case V's
@@ -175,7 +195,7 @@ class SolidConfig(_Section):
         _check(len(self.centre) in (2, 3), s, "centre", self.centre, "2 or 3 coordinates are required")
         _check(self.radius > 0, s, "radius", self.radius, "a positive radius (cm) is required")
         _check(self.material in MATERIALS or is_reference(self.material), s, "material", self.material,
-               f"one of {MATERIALS}, or your own as 'file.py:name' (a function psi(F) or a Material there)")
+               f"one of {tuple(MATERIALS)}, or your own as 'file.py:name' (a function psi(F) or a Material there)")
         _check(self.E > 0, s, "E", self.E, "a positive Young's modulus (dyn/cm^2) is required")
         _check(-1 < self.nu < 0.5, s, "nu", self.nu, "Poisson's ratio must lie in (-1, 0.5)")
         _check(self.degree in (1, 2), s, "degree", self.degree, "1 or 2 is allowed")
@@ -193,9 +213,17 @@ class SolidConfig(_Section):
                    'your own is for an FE solid (solid.kind = "fe"); a membrane has its solid.stiffness and '
                    "starts as its solid.semi_axes' ellipse")
         _check(0 <= self.compression < 1, s, "compression", self.compression, "a value in [0, 1) is required")
-        _check(not self.params or is_reference(self.material), s, "params", self.params,
-               'parameters of your own material (solid.material = "file.py:name"); a built-in takes solid.E '
-               "and solid.nu")
+        if not is_reference(self.material):  # a built-in's are known here; your own's when it is loaded
+            required, optional = MATERIALS[self.material]
+            takes = required + optional
+            _check(set(self.params) <= set(takes), s, "params", self.params,
+                   f"{self.material!r} takes {', '.join(takes)} there (besides solid.E and solid.nu)" if takes else
+                   f"{self.material!r} takes solid.E and solid.nu alone (solid.params are for "
+                   f"{', '.join(m for m in MATERIALS if any(MATERIALS[m]))} or your own material, "
+                   f'solid.material = "file.py:name")')
+            missing = [k for k in required if k not in self.params]
+            _check(not missing, s, "params", self.params,
+                   f"{self.material!r} needs {', '.join(missing)} there (it takes {', '.join(takes)})")
         _check(0 < self.newton_rtol < 1, s, "newton_rtol", self.newton_rtol,
                "a tolerance in (0, 1): Newton stops when the interior residual is below it times the reaction")
         _check(self.stiffness > 0, s, "stiffness", self.stiffness, "a positive spring stiffness is required")

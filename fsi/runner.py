@@ -97,7 +97,19 @@ def stable_dt(case: cfg.Case) -> float:
     if so.kind == "membrane":
         ell = 0.5 * sum(so.semi_axes)
         return k * math.sqrt(fl.density * fl.h**3 / (so.stiffness * ell))
-    return k * fl.h * math.sqrt(fl.density / so.E)
+    return k * fl.h * math.sqrt(fl.density / solid_stiffness(so))
+
+
+def solid_stiffness(so: cfg.SolidConfig) -> float:
+    """The FE solid's modulus in the auto dt: solid.E, and for holzapfel-gasser-ogden plus its
+    fibres' small-strain tensile modulus along them, (16/9) k1 (1 - 3 dispersion)^2 (psi_f =
+    k1/2 E_i^2, E_i = (1 - 3 d) 4/3 eps under a uniaxial strain eps): without it, k1 = 23 E ran
+    unstable at the auto dt (collagen case I, ellipse, compression 0.05, n = 32 and 64, measured). With tension_only it
+    bounds the fibres' stiffness from above; exp(k2 E_i^2) stiffens them further at finite strain."""
+    k1, d = so.params.get("k1"), so.params.get("dispersion", 0.0)
+    if so.material != "holzapfel-gasser-ogden" or not (isinstance(k1, float) and k1 > 0 and isinstance(d, float)):
+        return so.E  # a bad k1 or dispersion: the material's own check names it
+    return so.E + 16 / 9 * k1 * (1 - 3 * d) ** 2
 
 
 def marker_gap(case: cfg.Case) -> float:
@@ -173,7 +185,8 @@ def time_step(case: cfg.Case) -> float:
     auto, estimate = case.time.dt == "auto", stable_dt(case)
     dt = case.time.safety * estimate if auto else case.time.dt
     so = case.solid
-    stiffness = f"solid.stiffness = {so.stiffness:g}" if so.kind == "membrane" else f"solid.E = {so.E:g}"
+    stiffness = (f"solid.stiffness = {so.stiffness:g}" if so.kind == "membrane" else f"solid.E = {so.E:g}"
+                 + (f" and its fibres' k1 = {so.params['k1']:g}" if solid_stiffness(so) != so.E else ""))
     what = (f"the auto time.dt (time.safety x the stability estimate, from {stiffness}, fluid.density = "
             f"{case.fluid.density:g} and fluid.n = {case.fluid.n}) = {dt:.6g} s" if auto else f"time.dt = {dt!r} s")
     if not (math.isfinite(dt) and dt > 0):

@@ -616,7 +616,29 @@ def test_a_users_material_takes_its_parameters_from_the_case(tmp_path):
     assert bad.returncode == 2 and "solid.params = {'Jm': 3.0, 'Jx': 1.0}: solid.material = 'gent.py:gent': " \
         "gent(F, ...) does not take them (got an unexpected keyword argument 'Jx')" in bad.stderr, bad.stderr
     builtin = fsi_cli("case", "I", "--set", "solid.params.Jm=1")
-    assert builtin.returncode == 2 and "solid.params = {'Jm': 1.0} is invalid: parameters of your own" in builtin.stderr
+    assert builtin.returncode == 2 and "solid.params = {'Jm': 1.0} is invalid: 'neo-hookean' takes solid.E and " \
+        "solid.nu alone" in builtin.stderr, builtin.stderr
+
+
+def test_a_fibre_reinforced_solid_runs_from_a_case_file(tmp_path):
+    """holzapfel-gasser-ogden from a case file, its fibres in solid.params; the auto dt counts the
+    fibres' stiffness: at the dt solid.E alone gives, stiff fibres (k1 = 23 E) make the run fail."""
+    from fsi import config as cfg
+    from fsi.runner import time_step
+
+    text = fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=5e-4", "--set", "output.fields=false",
+                   "--set", "solid.initial=ellipse", "--set", "solid.compression=0.05",
+                   "--set", "solid.material=holzapfel-gasser-ogden",
+                   "--set", "solid.params={k1 = 5e8, k2 = 1, fibres = [[1, 0]]}").stdout
+    (tmp_path / "a.toml").write_text(text)
+    assert "params = {k1 = 500000000.0, k2 = 1.0, fibres = [[1.0, 0.0]]}" in text
+    auto = fsi_cli("run", "a.toml", "-o", "auto", cwd=tmp_path)
+    assert auto.returncode == 0, auto.stderr
+    matrix_only = time_step(cfg.load_case(tmp_path / "a.toml", ["solid.material=neo-hookean", "solid.params={}"]))
+    fibres = time_step(cfg.load_case(tmp_path / "a.toml"))
+    assert fibres == pytest.approx(matrix_only * (2.138e7 / (2.138e7 + 16 / 9 * 5e8)) ** 0.5, rel=1e-12)
+    old = fsi_cli("run", "a.toml", "-o", "old", "--set", f"time.dt={matrix_only!r}", cwd=tmp_path)
+    assert old.returncode == 2 and "solid Newton solve failed" in old.stderr, old.stderr
 
 
 def test_a_new_forms_compilation_is_not_in_the_output(tmp_path):

@@ -42,6 +42,10 @@ def test_collagen_cases_in_cgs():
     ({"ib": {"kernel": "peskin5"}}, "ib.kernel"),
     ({"ib": {"sample_spacing": 1e-9}}, "ib.sample_spacing"),  # 24 GB of bridge points, then the OOM killer
     ({"solid": {"params": {"\u03bc": 1.0}}}, "solid.params"),  # not a TOML bare key: the record would not load
+    ({"solid": {"params": {"k1": 1.0}}}, "solid.params"),  # neo-hookean takes E and nu alone
+    ({"solid": {"material": "holzapfel-gasser-ogden", "params": {"k1": 1.0, "k2": 1.0}}}, "solid.params"),  # no fibres
+    ({"solid": {"material": "holzapfel-gasser-ogden", "params": {"fibres": [[1, True]]}}}, "solid.params.fibres"),
+    ({"solid": {"material": "mooney-rivlin", "params": {"c10": 1.0}}}, "solid.params"),  # c10 and E: one or the other
     ({"time": {"dt": -1e-6}}, "time.dt"),
     ({"time": {"dt": "fast"}}, "time.dt"),
     ({"time": {"t_end": float("nan")}}, "time.t_end"),
@@ -131,6 +135,26 @@ def test_config_materials_are_the_solids():
     from fsi.solid.materials import MATERIALS
 
     assert set(cfg.MATERIALS) <= set(MATERIALS)
+    import inspect
+
+    for name, (required, optional) in cfg.MATERIALS.items():  # solid.params: keywords of its __init__
+        sig = inspect.signature(MATERIALS[name]).parameters
+        assert all(sig[k].default is inspect.Parameter.empty for k in required)
+        assert all(sig[k].default is not inspect.Parameter.empty for k in optional)
+
+
+def test_a_builtins_params_round_trip():
+    """holzapfel-gasser-ogden's solid.params (a list of fibre directions, a flag) are written to
+    a record and read back equal; a missing one is named with what the material takes."""
+    params = {"k1": 5e6, "k2": 3, "fibres": [[1, 1], [1, -1]], "tension_only": False}
+    case = cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": params}})
+    assert case.solid.params == {"k1": 5e6, "k2": 3.0, "fibres": [[1.0, 1.0], [1.0, -1.0]], "tension_only": False}
+    text = cfg.dumps(case)
+    assert "params = {k1 = 5000000.0, k2 = 3.0, fibres = [[1.0, 1.0], [1.0, -1.0]], tension_only = false}" in text
+    assert cfg.case_from_dict(cfg.tomllib.loads(text)) == case
+    with pytest.raises(ConfigError, match=r"^solid.params = \{'k2': 3.0\} is invalid: 'holzapfel-gasser-ogden' needs "
+                                          r"k1, fibres there \(it takes k1, k2, fibres, dispersion, tension_only\)$"):
+        cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": {"k2": 3}}})
 
 
 def test_a_users_files_are_checked(tmp_path):

@@ -420,7 +420,7 @@ VALID = {  # values that are valid alone and together (the geometry stays fixed 
     ("solid", "E"): st.floats(1e3, 1e9),
     ("solid", "nu"): st.floats(-0.9, 0.49),
     ("solid", "compression"): st.floats(0, 0.9),
-    ("solid", "material"): st.sampled_from(cfg.MATERIALS),
+    ("solid", "material"): st.sampled_from([m for m, (required, _) in cfg.MATERIALS.items() if not required]),
     ("solid", "initial"): st.sampled_from(cfg.INITIAL_STATES),
     ("solid", "reuse_jacobian"): st.booleans(),
     ("solid", "spacing"): st.floats(0.1, 1),

@@ -827,3 +827,31 @@ def test_a_users_subclass_takes_solid_params(tmp_path):
         as_material(f"{tmp_path}/g.py:made", {"E": 2.0, "nu": 0.3}, "solid.material", own={"Jm": 3.0})
     with pytest.raises(ConfigError, match=r"^solid.params = \{'E': 3.0\}: E and nu are solid.E and solid.nu"):
         as_material(f"{tmp_path}/g.py:Gent", {"E": 2.0, "nu": 0.3}, "solid.material", own={"E": 3.0})
+
+
+def test_a_builtins_params_come_from_the_case():
+    """solid.params reach a built-in's __init__ beside solid.E and solid.nu: holzapfel-gasser-ogden's
+    fibres (the collagen tissue model) and mooney-rivlin's split; the material made is the one made
+    directly (its psi and P at a test F, bitwise); a bad value names solid.params and the parameter."""
+    from fsi import config as cfg
+    from fsi.runner import case_material
+    from fsi.solid.solver import _probe_material
+
+    hgo = {"k1": 5e6, "k2": 3.0, "fibres": [[1.0, 1.0], [1.0, -1.0]], "dispersion": 0.1, "tension_only": False}
+    case = cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": hgo}})
+    made = case_material(case)
+    direct = HolzapfelGasserOgden(E=case.solid.E, nu=case.solid.nu, **hgo)
+    cell = create_unit_square(MPI.COMM_SELF, 1, 1)
+    assert np.array_equal(_probe_material(made, cell, MPI.COMM_SELF)[2], _probe_material(direct, cell, MPI.COMM_SELF)[2])
+    softer = case_material(cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden",
+                                                         "params": hgo | {"k1": 1e6}}}))
+    assert not np.array_equal(_probe_material(softer, cell, MPI.COMM_SELF)[2], _probe_material(made, cell, MPI.COMM_SELF)[2])
+    mr = case_material(cfg.case_from_dict({"solid": {"material": "mooney-rivlin", "params": {"c01_fraction": 0.3}}}))
+    assert mr.c01 == pytest.approx(0.3 * mr.mu / 2, rel=1e-15)
+    for bad, match in (({"tension_only": 1.0}, r"tension_only = 1.0: true or false is required"),
+                       ({"fibres": [[1.0, 0.0], [0.0]]}, r"fibres must be nonzero 2- or 3-vectors, got \[\[1.0, 0.0\], \[0.0\]\]"),
+                       ({"k1": -1.0}, r"material parameter k1 = -1.0 is invalid: need k1 >= 0")):
+        bad_case = cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": hgo | bad}})
+        with pytest.raises(ConfigError, match=r"^solid.params = \{.*\}: solid.material = 'holzapfel-gasser-ogden': .*"
+                                              + match):
+            case_material(bad_case)

@@ -171,8 +171,13 @@ class HolzapfelGasserOgden(Material):
         self.k2 = _check("k2", k2, lambda v: v > 0, "k2 > 0")
         self.dispersion = _check("dispersion", dispersion, lambda v: 0 <= v <= 1 / 3,
                                  "0 <= dispersion <= 1/3")
-        a = np.atleast_2d(np.asarray(fibres, dtype=float))
-        if a.ndim != 2 or a.shape[1] not in (2, 3) or not np.all(np.isfinite(a)) or np.any(
+        try:
+            a = np.atleast_2d(np.asarray(fibres, dtype=float))
+        except (TypeError, ValueError):  # ragged, or not numbers
+            a = np.zeros((0, 0))
+        if not isinstance(tension_only, (bool, np.bool_)):
+            raise ConfigError(f"HolzapfelGasserOgden tension_only = {tension_only!r}: true or false is required")
+        if a.ndim != 2 or a.size == 0 or a.shape[1] not in (2, 3) or not np.all(np.isfinite(a)) or np.any(
                 np.linalg.norm(a, axis=1) == 0):
             raise ConfigError(f"HolzapfelGasserOgden fibres must be nonzero 2- or 3-vectors, "
                               f"got {fibres!r}")
@@ -210,19 +215,16 @@ def as_material(obj, params=None, where="material", own=None):
     from fsi import user_code
 
     params, own = params or {}, own or {}
+    if own and set(own) & {"E", "nu"}:
+        raise ConfigError(f"solid.params = {own}: E and nu are solid.E and solid.nu (they set the auto time "
+                          f"step too); give them there")
     if isinstance(obj, str) and not user_code.is_reference(obj):
-        if own:
-            raise ConfigError(f"solid.params = {own}: parameters of your own material (\"file.py:name\"); the "
-                              f"built-in {obj!r} takes solid.E and solid.nu")
-        return make_material(obj, **params)
+        return make_material(obj, own=own, **params)
     if isinstance(obj, str):
         where = f"{where} = {obj!r}"
         obj, name = user_code.load(obj, where), obj.rpartition(":")[2]
     else:
         name = getattr(obj, "__name__", repr(obj))
-    if own and set(own) & {"E", "nu"}:
-        raise ConfigError(f"solid.params = {own}: E and nu are solid.E and solid.nu (they set the auto time "
-                          f"step too); give them there")
     if isinstance(obj, Material):
         if own:
             raise ConfigError(f"solid.params = {own}: {where}: {name} is a Material already made; parameters go to "
@@ -256,18 +258,29 @@ def as_material(obj, params=None, where="material", own=None):
                       f"subclass, \"file.py:name\" naming one, or a built-in's name")
 
 
-def make_material(name, **params):
-    """A material by name (as in a case file): ``make_material("neo-hookean", E=.., nu=..)``;
+def make_material(name, own=None, **params):
+    """A material by name (as in a case file): ``make_material("neo-hookean", E=.., nu=..)``,
+    ``own`` (solid.params) the built-in's other parameters (fsi.config.MATERIALS names them);
     or a user's own, ``"path/file.py:attribute"`` (a function psi(F), a Material, or a Material
-    subclass, made with ``params``)."""
+    subclass, made with ``params`` and ``own``)."""
+    from fsi.config import MATERIALS as TAKES
     from fsi.user_code import is_reference
 
     if is_reference(name):
-        return as_material(name, params, "solid.material")
+        return as_material(name, params, "solid.material", own=own)
     key = str(name).strip().lower().replace("_", "-").replace(" ", "-")
     if key not in MATERIALS:
         raise ConfigError(f"unknown material {name!r}; known: {', '.join(sorted(MATERIALS))}")
+    own = own or {}
+    if own:
+        required, optional = TAKES[key]
+        bad = sorted(set(own) - set(required + optional))
+        if bad or not set(required) <= set(own):
+            raise ConfigError(f"solid.params = {own}: the built-in {key!r} takes "
+                              f"{', '.join(required + optional) or 'none'} (needs {', '.join(required) or 'none'})")
     try:
-        return MATERIALS[key](**params)
+        return MATERIALS[key](**params, **own)
+    except ConfigError as e:
+        raise ConfigError(f"solid.params = {own}: solid.material = {key!r}: {e}" if own else str(e)) from None
     except TypeError as e:
-        raise ConfigError(f"material {name!r}: bad parameters {sorted(params)}: {e}") from None
+        raise ConfigError(f"material {name!r}: bad parameters {sorted(params | own)}: {e}") from None
