@@ -639,6 +639,10 @@ def test_a_fibre_reinforced_solid_runs_from_a_case_file(tmp_path):
     assert fibres == pytest.approx(matrix_only * (2.138e7 / (2.138e7 + 16 / 9 * 5e8)) ** 0.5, rel=1e-12)
     old = fsi_cli("run", "a.toml", "-o", "old", "--set", f"time.dt={matrix_only!r}", cwd=tmp_path)
     assert old.returncode == 2 and "solid Newton solve failed" in old.stderr, old.stderr
+    bad = fsi_cli("study", "a.toml", "--vary", "fluid.n=32,64", "-o", "st", "--set", "solid.params.dispersion=0.5",
+                  cwd=tmp_path)  # refused before any case runs, once, not in each case's run.log
+    assert bad.returncode == 2 and bad.stderr.count("material parameter dispersion = 0.5 is invalid") == 1, bad.stderr
+    assert not (tmp_path / "st" / "a-n=32").exists()
 
 
 def test_a_new_forms_compilation_is_not_in_the_output(tmp_path):
