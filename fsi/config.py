@@ -48,6 +48,13 @@ class _Section:
 
     SECTION = ""
 
+    def __new__(cls, *args, **kwargs):  # FluidConfig(nn=32) from Python: named as a case file's key is
+        known = [f.name for f in fields(cls)]
+        for k in kwargs:
+            if k not in known:
+                _unknown(k, known, f"{cls.SECTION}.")
+        return super().__new__(cls)
+
     def __post_init__(self):
         hints = typing.get_type_hints(type(self))
         for f in fields(self):

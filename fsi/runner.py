@@ -432,7 +432,7 @@ class Run:
         resumed = self._resumable() if resume else None
         flag = "--resume" if resume else "-o"
 
-        def folder():  # held until run_case ends (fsi.io.unlock_folder)
+        def folder():  # held until execute ends (fsi.io.unlock_folder)
             make_folder(outdir, flag, own=lambda name: bool(_OUTPUTS.fullmatch(name)) or name in _RECORDS)
             lock_folder(outdir, flag)
         self._on_rank0(folder)
@@ -785,6 +785,7 @@ class Run:
             restore_signals()
             if self.rank == 0:
                 self.series.close()
+                unlock_folder(self.out)  # the run's writes are done (run_case frees it after a failed set-up)
         # A part that took no step (a resume already at its end) gives the series' last E/E0.
         progress.update(s.step_index, s.t, t_start, ratio if math.isfinite(ratio) or not summary
                         else summary["ratio_end"], force=True)

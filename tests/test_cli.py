@@ -702,3 +702,17 @@ def test_a_failed_run_and_a_study_free_their_folders_lock(tmp_path):
     assert not _lock_is_free(tmp_path / "held")
     unlock_folder(tmp_path / "held")
     assert _lock_is_free(tmp_path / "held")
+
+
+def test_a_run_frees_its_folders_lock_when_it_ends(tmp_path):
+    """Run(case, DIR).execute() (as run_case and fsi.benchmarks call it) frees DIR's lock at its
+    end: another process may write there, and no open lock file is left for the interpreter's exit."""
+    from fsi import config as cfg
+    from fsi.runner import Run
+    from fsi.studies import collagen
+
+    case = collagen.cases(quick=True, overrides=["fluid.n=32", "time.t_end=1e-5", "output.fields=false"])[0]
+    run = Run(case, tmp_path / "out")
+    assert not _lock_is_free(tmp_path / "out")
+    run.execute()
+    assert _lock_is_free(tmp_path / "out") and cfg.load_case(tmp_path / "out" / "case.toml").name == case.name

@@ -263,3 +263,12 @@ def test_a_checkpoint_of_an_older_fsi_without_a_newer_key_resumes(tmp_path):
                                                                          params={"Jm": 5.0})))
     assert physics_changes(older, mine) == 'solid.material: "neo-hookean" then, "file.py:psi" now, ' \
                                            "solid.params: none then, {Jm = 5.0} now"
+
+
+def test_a_sections_unknown_keyword_from_python_is_named():
+    """FluidConfig(nn=32) is refused as the case file's fluid.nn is, with the closest key."""
+    with pytest.raises(ConfigError, match=r"^unknown key 'fluid\.nn'; did you mean 'n'\?$"):
+        cfg.FluidConfig(nn=32)
+    with pytest.raises(ConfigError, match=r"^unknown key 'solid\.radus'; did you mean 'radius'\?$"):
+        cfg.SolidConfig(radus=0.1)
+    assert dataclasses.replace(cfg.FluidConfig(n=32), n=64).n == 64

@@ -855,3 +855,16 @@ def test_a_builtins_params_come_from_the_case():
         with pytest.raises(ConfigError, match=r"^solid.params = \{.*\}: solid.material = 'holzapfel-gasser-ogden': .*"
                                               + match):
             case_material(bad_case)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"radius": "0.2"}, r"radius = '0.2' must be a positive number"),  # float() would take the string
+    ({"radius": True}, r"radius = True must be a positive number"),
+    ({"spacing": "0.05"}, r"spacing = '0.05' must be a positive number"),
+    ({"centre": ("0.5", "0.5")}, r"centre = \('0.5', '0.5'\) must be 2 finite numbers"),
+    ({"centre": (True, 0.5)}, r"centre = \(True, 0.5\) must be 2 finite numbers"),
+    ({"centre": [[0.5], 0.5]}, r"centre = \[\[0.5\], 0.5\] must be 2 finite numbers"),
+])
+def test_mesh_parameters_are_numbers(kwargs, match):
+    with pytest.raises(ConfigError, match="^mesh parameter " + match):
+        disk_mesh(**kwargs)

@@ -45,8 +45,8 @@ def as_solid_mesh(mesh):
 
 
 def _positive(name, value):
-    try:
-        ok = math.isfinite(float(value)) and float(value) > 0
+    try:  # a number, not a string or a bool that float() would take
+        ok = not isinstance(value, (str, bytes, bool)) and math.isfinite(float(value)) and float(value) > 0
     except (TypeError, ValueError):
         ok = False
     if not ok:
@@ -55,7 +55,11 @@ def _positive(name, value):
 
 
 def _point(name, value, dim):
-    p = np.asarray(value, dtype=float).ravel()
+    # Numbers, not strings or bools (which a float conversion would take) nor nested lists.
+    items = [value] if isinstance(value, str) else list(np.asarray(value, dtype=object).ravel())
+    ok = all(isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+             for x in items)
+    p = np.array(items, dtype=float) if ok else np.array([np.nan])
     if p.size != dim or not np.all(np.isfinite(p)):
         raise ConfigError(f"mesh parameter {name} = {value!r} must be {dim} finite numbers")
     return p
