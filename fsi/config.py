@@ -103,7 +103,7 @@ def _coerce(section, key, value, want):
         return tuple(float(v) for v in value)
     if want is dict:  # solid.params: name = number, true/false, or a list of numbers (or of lists of them)
         _check(isinstance(value, dict) and all(isinstance(k, str) and k.isidentifier() and k.isascii() for k in value),
-               section, key, value, "a table of parameter names (ASCII Python identifiers) to numbers is required")
+               section, key, value, "a table of parameter names (ASCII Python identifiers) to values is required")
         for k, v in value.items():
             _check(_param(v, 2) is not None, section, f"{key}.{k}", v,
                    "a finite number, true or false, or a list of numbers (or of lists of them) is required")
@@ -220,17 +220,25 @@ class SolidConfig(_Section):
                    'your own is for an FE solid (solid.kind = "fe"); a membrane has its solid.stiffness and '
                    "starts as its solid.semi_axes' ellipse")
         _check(0 <= self.compression < 1, s, "compression", self.compression, "a value in [0, 1) is required")
+        _check(not set(self.params) & {"E", "nu"}, s, "params", self.params,
+               "E and nu are solid.E and solid.nu (they set the auto time step too); give them there")
         if not is_reference(self.material):  # a built-in's are known here; your own's when it is loaded
             required, optional = MATERIALS[self.material]
             takes = required + optional
-            _check(set(self.params) <= set(takes), s, "params", self.params,
-                   f"{self.material!r} takes {', '.join(takes)} there (besides solid.E and solid.nu)" if takes else
+            unknown = sorted(set(self.params) - set(takes))
+            _check(not unknown, s, "params", self.params,
+                   f"{self.material!r} takes {', '.join(takes)} there (besides solid.E and solid.nu), not "
+                   f"{', '.join(unknown)}" if takes else
                    f"{self.material!r} takes solid.E and solid.nu alone (solid.params are for "
                    f"{', '.join(m for m in MATERIALS if any(MATERIALS[m]))} or your own material, "
                    f'solid.material = "file.py:name")')
             missing = [k for k in required if k not in self.params]
             _check(not missing, s, "params", self.params,
                    f"{self.material!r} needs {', '.join(missing)} there (it takes {', '.join(takes)})")
+            if self.params:  # their values: the material's own checks (k1 >= 0, unit fibres, ...)
+                from fsi.solid.materials import make_material
+
+                make_material(self.material, own=self.params, E=self.E, nu=self.nu)
         _check(0 < self.newton_rtol < 1, s, "newton_rtol", self.newton_rtol,
                "a tolerance in (0, 1): Newton stops when the interior residual is below it times the reaction")
         _check(self.stiffness > 0, s, "stiffness", self.stiffness, "a positive spring stiffness is required")

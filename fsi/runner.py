@@ -57,11 +57,11 @@ def kernel_dt_factor(scheme: str, kernel: str) -> float:
     return min(f for (s, _), f in KERNEL_DT_FACTOR.items() if s == scheme)
 
 
-def stable_dt(case: cfg.Case) -> float:
+def stable_dt(case: cfg.Case, material=None) -> float:
     """The explicit coupling's time-step scale; ``time.safety`` times it is the auto dt.
 
-    FE solid: k h / c with c = sqrt(E/rho) the solid's wave speed and k the kernel factor
-    below. Spring membrane: the time scale sqrt(rho h^3 / T) of the grid-scale capillary wave
+    FE solid: k h / c with c = sqrt(E/rho) the solid's wave speed (E: solid_stiffness, with a
+    ``material``'s fibres) and k the kernel factor below. Spring membrane: the time scale sqrt(rho h^3 / T) of the grid-scale capillary wave
     of tension T = K l (l the mean semi-axis), times the same k; the wave k = pi/h of
     omega^2 = T k^3 / (2 rho) has 1/omega = that scale / sqrt(pi^3/2), 0.25x it.
 
@@ -97,19 +97,23 @@ def stable_dt(case: cfg.Case) -> float:
     if so.kind == "membrane":
         ell = 0.5 * sum(so.semi_axes)
         return k * math.sqrt(fl.density * fl.h**3 / (so.stiffness * ell))
-    return k * fl.h * math.sqrt(fl.density / solid_stiffness(so))
+    return k * fl.h * math.sqrt(fl.density / solid_stiffness(case, material))
 
 
-def solid_stiffness(so: cfg.SolidConfig) -> float:
-    """The FE solid's modulus in the auto dt: solid.E, and for holzapfel-gasser-ogden plus its
-    fibres' small-strain tensile modulus along them, (16/9) k1 (1 - 3 dispersion)^2 (psi_f =
-    k1/2 E_i^2, E_i = (1 - 3 d) 4/3 eps under a uniaxial strain eps): without it, k1 = 23 E ran
-    unstable at the auto dt (collagen case I, ellipse, compression 0.05, n = 32 and 64, measured). With tension_only it
-    bounds the fibres' stiffness from above; exp(k2 E_i^2) stiffens them further at finite strain."""
-    k1, d = so.params.get("k1"), so.params.get("dispersion", 0.0)
-    if so.material != "holzapfel-gasser-ogden" or not (isinstance(k1, float) and k1 > 0 and isinstance(d, float)):
-        return so.E  # a bad k1 or dispersion: the material's own check names it
-    return so.E + 16 / 9 * k1 * (1 - 3 * d) ** 2
+def solid_stiffness(case: cfg.Case, material=None) -> float:
+    """The FE solid's modulus in the auto dt: solid.E, plus a fibre-reinforced material's fibres'
+    small-strain tensile modulus at their stiffest direction (HolzapfelGasserOgden.fibre_modulus).
+    ``material``: the run's own (the caller's, or a case file's "file.py:name"), else the case's
+    built-in. Measured (collagen case I, ellipse, compression 0.05, n = 64; dt in h sqrt(rho/E)):
+    neo-Hookean runs 0.3 ms at 4; with fibres of k1 = 23 E along x (tension only) the run stops
+    at 1.5 (CFL guard) and runs at 1, where this estimate's auto dt is 0.092."""
+    so = case.solid
+    if material is None and so.params and not is_reference(so.material):
+        from fsi.solid.materials import make_material
+
+        material = make_material(so.material, own=so.params, E=so.E, nu=so.nu)
+    fibres = getattr(material, "fibre_modulus", None)
+    return so.E + (fibres(case.fluid.dim) if callable(fibres) else 0.0)
 
 
 def marker_gap(case: cfg.Case) -> float:
@@ -179,14 +183,18 @@ def _check_memory(case: cfg.Case, comm) -> None:
 MAX_STEPS = 1e9  # refused without time.max_steps (time_step)
 
 
-def time_step(case: cfg.Case) -> float:
-    """The run's dt: ``time.dt``, or with ``"auto"`` ``time.safety`` x :func:`stable_dt`; a
-    ConfigError when it is not a positive number, or longer than the run (time.t_end)."""
-    auto, estimate = case.time.dt == "auto", stable_dt(case)
+def time_step(case: cfg.Case, material=None) -> float:
+    """The run's dt: ``time.dt``, or with ``"auto"`` ``time.safety`` x :func:`stable_dt` (of the run's
+    ``material``, when not the case's); a ConfigError when it is not a positive number, or longer
+    than the run (time.t_end)."""
+    auto, estimate = case.time.dt == "auto", stable_dt(case, material)
     dt = case.time.safety * estimate if auto else case.time.dt
     so = case.solid
-    stiffness = (f"solid.stiffness = {so.stiffness:g}" if so.kind == "membrane" else f"solid.E = {so.E:g}"
-                 + (f" and its fibres' k1 = {so.params['k1']:g}" if solid_stiffness(so) != so.E else ""))
+    if so.kind == "membrane":
+        stiffness = f"solid.stiffness = {so.stiffness:g}"
+    else:
+        fibres = solid_stiffness(case, material) - so.E
+        stiffness = f"solid.E = {so.E:g}" + (f" and the fibres' modulus {fibres:g}" if fibres else "")
     what = (f"the auto time.dt (time.safety x the stability estimate, from {stiffness}, fluid.density = "
             f"{case.fluid.density:g} and fluid.n = {case.fluid.n}) = {dt:.6g} s" if auto else f"time.dt = {dt!r} s")
     if not (math.isfinite(dt) and dt > 0):
@@ -414,7 +422,8 @@ class Run:
         self.comm = comm or MPI.COMM_WORLD
         self.rank = self.comm.rank
         fl = case.fluid
-        self.dt = time_step(case)
+        self._dt_material = material  # the auto dt counts its fibres (solid_stiffness)
+        self.dt = time_step(case, material)
         _check_memory(case, self.comm)
         if self.rank == 0:
             _warn_odd_choices(case)
@@ -672,7 +681,7 @@ class Run:
     # -- guards ------------------------------------------------------------------------
     def _smaller_dt(self, factor):
         """A time step to suggest: dt / factor, and no more than the stability estimate's."""
-        return min(self.dt / factor, 0.6 * stable_dt(self.case))
+        return min(self.dt / factor, 0.6 * stable_dt(self.case, self._dt_material))
 
     def _check(self, rep, where):
         """Stop with the step, the time, the quantity and a smaller dt when a run goes wrong."""

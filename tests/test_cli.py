@@ -622,9 +622,12 @@ def test_a_users_material_takes_its_parameters_from_the_case(tmp_path):
 
 def test_a_fibre_reinforced_solid_runs_from_a_case_file(tmp_path):
     """holzapfel-gasser-ogden from a case file, its fibres in solid.params; the auto dt counts the
-    fibres' stiffness: at the dt solid.E alone gives, stiff fibres (k1 = 23 E) make the run fail."""
+    fibres' stiffness, the same when the material comes from Python. At the dt of solid.E alone
+    stiff fibres (k1 = 23 E, tension only) defeated the lagged tangent at step 73 and its retry
+    (only the retry's first tangent was fresh): a fresh one each iteration gets through."""
     from fsi import config as cfg
     from fsi.runner import time_step
+    from fsi.solid import HolzapfelGasserOgden
 
     text = fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=5e-4", "--set", "output.fields=false",
                    "--set", "solid.initial=ellipse", "--set", "solid.compression=0.05",
@@ -634,11 +637,13 @@ def test_a_fibre_reinforced_solid_runs_from_a_case_file(tmp_path):
     assert "params = {k1 = 500000000.0, k2 = 1.0, fibres = [[1.0, 0.0]]}" in text
     auto = fsi_cli("run", "a.toml", "-o", "auto", cwd=tmp_path)
     assert auto.returncode == 0, auto.stderr
-    matrix_only = time_step(cfg.load_case(tmp_path / "a.toml", ["solid.material=neo-hookean", "solid.params={}"]))
+    matrix = cfg.load_case(tmp_path / "a.toml", ["solid.material=neo-hookean", "solid.params={}"])
     fibres = time_step(cfg.load_case(tmp_path / "a.toml"))
-    assert fibres == pytest.approx(matrix_only * (2.138e7 / (2.138e7 + 16 / 9 * 5e8)) ** 0.5, rel=1e-12)
-    old = fsi_cli("run", "a.toml", "-o", "old", "--set", f"time.dt={matrix_only!r}", cwd=tmp_path)
-    assert old.returncode == 2 and "solid Newton solve failed" in old.stderr, old.stderr
+    assert fibres == pytest.approx(time_step(matrix) * (2.138e7 / (2.138e7 + 16 / 9 * 5e8)) ** 0.5, rel=1e-6)
+    made = HolzapfelGasserOgden(E=2.138e7, nu=0.27, k1=5e8, k2=1.0, fibres=[[1.0, 0.0]])
+    assert time_step(matrix, made) == fibres  # run_case(matrix, out, material=made) takes the same dt
+    old = fsi_cli("run", "a.toml", "-o", "old", "--set", f"time.dt={time_step(matrix)!r}", cwd=tmp_path)
+    assert old.returncode == 0, old.stderr
     bad = fsi_cli("study", "a.toml", "--vary", "fluid.n=32,64", "-o", "st", "--set", "solid.params.dispersion=0.5",
                   cwd=tmp_path)  # refused before any case runs, once, not in each case's run.log
     assert bad.returncode == 2 and bad.stderr.count("material parameter dispersion = 0.5 is invalid") == 1, bad.stderr

@@ -155,6 +155,12 @@ def test_a_builtins_params_round_trip():
     with pytest.raises(ConfigError, match=r"^solid.params = \{'k2': 3.0\} is invalid: 'holzapfel-gasser-ogden' needs "
                                           r"k1, fibres there \(it takes k1, k2, fibres, dispersion, tension_only\)$"):
         cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": {"k2": 3}}})
+    with pytest.raises(ConfigError, match=r"\(besides solid.E and solid.nu\), not kappa$"):
+        cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": params | {"kappa": 1}}})
+    with pytest.raises(ConfigError, match=r"is invalid: E and nu are solid.E and solid.nu"):
+        cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": params | {"E": 1}}})
+    with pytest.raises(ConfigError, match=r"solid.material = 'mooney-rivlin': material parameter c01_fraction = 1.5"):
+        cfg.case_from_dict({"solid": {"material": "mooney-rivlin", "params": {"c01_fraction": 1.5}}})
 
 
 def test_a_users_files_are_checked(tmp_path):

@@ -832,7 +832,8 @@ def test_a_users_subclass_takes_solid_params(tmp_path):
 def test_a_builtins_params_come_from_the_case():
     """solid.params reach a built-in's __init__ beside solid.E and solid.nu: holzapfel-gasser-ogden's
     fibres (the collagen tissue model) and mooney-rivlin's split; the material made is the one made
-    directly (its psi and P at a test F, bitwise); a bad value names solid.params and the parameter."""
+    directly (its psi and P at a test F, bitwise); a bad value names solid.params and the parameter
+    when the case is read."""
     from fsi import config as cfg
     from fsi.runner import case_material
     from fsi.solid.solver import _probe_material
@@ -851,10 +852,9 @@ def test_a_builtins_params_come_from_the_case():
     for bad, match in (({"tension_only": 1.0}, r"tension_only = 1.0: true or false is required"),
                        ({"fibres": [[1.0, 0.0], [0.0]]}, r"fibres must be nonzero 2- or 3-vectors, got \[\[1.0, 0.0\], \[0.0\]\]"),
                        ({"k1": -1.0}, r"material parameter k1 = -1.0 is invalid: need k1 >= 0")):
-        bad_case = cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": hgo | bad}})
         with pytest.raises(ConfigError, match=r"^solid.params = \{.*\}: solid.material = 'holzapfel-gasser-ogden': .*"
-                                              + match):
-            case_material(bad_case)
+                                              + match):  # with the case, before a run
+            cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": hgo | bad}})
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -868,3 +868,36 @@ def test_a_builtins_params_come_from_the_case():
 def test_mesh_parameters_are_numbers(kwargs, match):
     with pytest.raises(ConfigError, match="^mesh parameter " + match):
         disk_mesh(**kwargs)
+
+
+@pytest.mark.parametrize("fibres, tension_only, dispersion", [
+    ([[1, 0]], True, 0.0), ([[1, 0]], True, 0.2), ([[1, 0], [1, 0]], True, 0.0), ([[1, 0.2], [1, -0.2]], True, 0.0),
+    ([[1, 1], [1, -1]], True, 0.1), ([[1, 1], [1, -1]], False, 0.0), ([[1, 2, 2]], True, 0.0)])
+def test_fibre_modulus_is_the_energys_stiffest_direction(fibres, tension_only, dispersion):
+    """HolzapfelGasserOgden.fibre_modulus (the auto dt's fibre term) is the largest second
+    derivative of the fibres' energy along a uniaxial strain (either sign) over directions n,
+    measured on the UFL energy itself by central differences of psi(I + eps n n) less the
+    matrix's, on the stretching side of each family."""
+    dim = len(fibres[0])
+    k1, eps = 1e7, 1e-5
+    hgo = HolzapfelGasserOgden(mu=1e6, kappa=3e6, k1=k1, k2=2.0, fibres=fibres, dispersion=dispersion,
+                               tension_only=tension_only)
+    matrix = NeoHookean(mu=1e6, kappa=3e6)
+    msh = create_unit_square(MPI.COMM_SELF, 1, 1) if dim == 2 else create_unit_cube(MPI.COMM_SELF, 1, 1, 1)
+    F = fem.Constant(msh, np.eye(3))
+    energy = compat.form((hgo.psi(ufl.variable(F)) - matrix.psi(ufl.variable(F))) * ufl.dx)
+
+    def fibre_psi(n, e):
+        F.value[:] = np.eye(3) + e * np.outer(n, n)
+        return fem.assemble_scalar(energy)  # the cell's measure is 1
+
+    best = 0.0
+    angles = np.linspace(0, np.pi, 181)
+    directions = ([np.array([np.cos(t), np.sin(t), 0.0]) for t in angles] if dim == 2 else
+                  [np.array([np.sin(p) * np.cos(t), np.sin(p) * np.sin(t), np.cos(p)]) for p in angles[::6]
+                   for t in angles[::3]] + [np.array([1.0, 2.0, 2.0]) / 3])
+    for n in directions:
+        # One-sided second differences on each side: a tension-only family has a kink at eps = 0.
+        sides = [(fibre_psi(n, 2 * s * eps) - 2 * fibre_psi(n, s * eps)) / eps**2 for s in (1, -1)]  # psi(0) = 0
+        best = max(best, *sides)
+    assert hgo.fibre_modulus(dim) == pytest.approx(best, rel=2e-3)

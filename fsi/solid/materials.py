@@ -186,6 +186,25 @@ class HolzapfelGasserOgden(Material):
         self.tension_only = bool(tension_only)
         super().__init__(modulus=self.mu)
 
+    def fibre_modulus(self, dim):
+        """The fibres' small-strain tensile modulus at their stiffest direction n (in-plane in 2D),
+        which the auto dt adds to solid.E (fsi.runner.solid_stiffness). A uniaxial strain eps
+        along n makes E_i = (1 - 3d) 2 eps ((a_i.n)^2 - 1/3) (Ibar1 - 3 is second order), so
+        psi_f = k1/2 sum_i E_i^2 has modulus 4 k1 (1 - 3d)^2 sum_i ((a_i.n)^2 - 1/3)^2: (16/9) k1
+        (1 - 3d)^2 for one family along n. With tension_only a family counts in the half-wave
+        that stretches it: the larger of the sums over (a_i.n)^2 > 1/3 and < 1/3."""
+        if dim == 2:
+            t = np.linspace(0.0, np.pi, 1441)
+            n = np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], axis=1)
+        else:  # a Fibonacci lattice on the sphere
+            k = np.arange(20000) + 0.5
+            z, phi = 1 - 2 * k / len(k), np.pi * (1 + 5**0.5) * k
+            n = np.stack([np.sqrt(1 - z**2) * np.cos(phi), np.sqrt(1 - z**2) * np.sin(phi), z], axis=1)
+        c = (n @ self.fibres.T) ** 2 - 1 / 3
+        stretched, squeezed = (np.where(c > 0, c, 0) ** 2).sum(axis=1), (np.where(c < 0, c, 0) ** 2).sum(axis=1)
+        both = np.maximum(stretched, squeezed) if self.tension_only else stretched + squeezed
+        return float(4 * self.k1 * (1 - 3 * self.dispersion) ** 2 * both.max())
+
     def psi(self, F):
         J, C, I1bar = invariants(F)
         d = self.dispersion
@@ -272,12 +291,16 @@ def make_material(name, own=None, **params):
     if key not in MATERIALS:
         raise ConfigError(f"unknown material {name!r}; known: {', '.join(sorted(MATERIALS))}")
     own = own or {}
-    if own:
-        required, optional = TAKES[key]
-        bad = sorted(set(own) - set(required + optional))
-        if bad or not set(required) <= set(own):
-            raise ConfigError(f"solid.params = {own}: the built-in {key!r} takes "
-                              f"{', '.join(required + optional) or 'none'} (needs {', '.join(required) or 'none'})")
+    required, optional = TAKES[key]
+    takes = ", ".join(required + optional)
+    bad = sorted(set(own) - set(required + optional))
+    missing = [k for k in required if k not in own and k not in params]
+    if bad:
+        raise ConfigError(f"solid.params = {own}: the built-in {key!r} takes "
+                          + (f"{takes} there, not {', '.join(bad)}" if takes else "none (solid.E and solid.nu alone)"))
+    if missing:
+        raise ConfigError(f"solid.params = {own}: the built-in {key!r} needs {', '.join(missing)} there (it takes "
+                          f"{takes})")
     try:
         return MATERIALS[key](**params, **own)
     except ConfigError as e:

@@ -327,7 +327,7 @@ class QuasiStaticSolid:
         self._f0 = self._b.duplicate()
         self._lift = self._b.duplicate()
         self._fnorms = []
-        self._jac_ready = self._stale = False
+        self._jac_ready = self._stale = self._full_newton = False
         self._extra_its = 0
         self._jac_x = None  # with reuse_jacobian: the dof array the tangent was assembled at
         self.newton_iterations = 0
@@ -528,7 +528,7 @@ class QuasiStaticSolid:
     def _jacobian_callback(self, snes, x, A, P):
         h = self._fnorms
         contracting = len(h) < 2 or h[-1] <= self.reuse_ratio * h[-2]
-        if self.reuse_jacobian and self._jac_ready and contracting and not self._stale:
+        if self.reuse_jacobian and self._jac_ready and contracting and not self._stale and not self._full_newton:
             return  # the matrix is unchanged, so the PC keeps its factorisation
         if x.handle != self._x.handle:
             x.copy(self._x)
@@ -669,12 +669,17 @@ class QuasiStaticSolid:
         except SolidSolveError:
             if self.reuse_jacobian and self._jac_ready:
                 self._restore(*saved)
-                self._jac_ready = False  # a stale tangent may be to blame: once more, fresh
+                # A stale tangent may be to blame: once more, a fresh one every iteration (a
+                # kink in psi, e.g. fibres that bear tension only, defeats the lagged one even
+                # where the residual contracts at first).
+                self._jac_ready, self._full_newton = False, True
                 try:
                     self._newton(b1)
                     return
                 except SolidSolveError:
                     pass
+                finally:
+                    self._full_newton = False
             if depth >= self.max_bisections:
                 raise
             self._restore(*saved)

@@ -98,9 +98,9 @@ def cases(files, overrides=(), vary=()) -> list[tuple[str, cfg.Case]]:
 
 
 def check_user_code(study_cases) -> None:
-    """Load each file a case names (solid.material, solid.initial: "file.py:name") once, now, and
-    make each built-in material given solid.params: a broken one is one error before any case
-    runs, not five failed cases."""
+    """Load each file a case names (solid.material, solid.initial: "file.py:name") once, now:
+    a broken one is one error before any case runs, not five failed cases (a built-in's
+    solid.params are checked with the case)."""
     from fsi.user_code import is_reference
 
     seen = set()
@@ -108,8 +108,7 @@ def check_user_code(study_cases) -> None:
         so = case.solid
         for key, value in (("material", so.material), ("initial", so.initial)):
             params = cfg._toml_value(so.params) if key == "material" else ""
-            made = is_reference(value) or (key == "material" and so.params)
-            if so.kind != "fe" or not made or (key, value, so.E, so.nu, params) in seen:
+            if so.kind != "fe" or not is_reference(value) or (key, value, so.E, so.nu, params) in seen:
                 continue
             seen.add((key, value, so.E, so.nu, params))
             if key == "material":
