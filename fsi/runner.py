@@ -427,9 +427,7 @@ class Run:
         _check_memory(case, self.comm)
         if self.rank == 0:
             _warn_odd_choices(case)
-        self.n_steps = self.steps_to_end = int(math.ceil(case.time.t_end / self.dt - 1e-9))
-        if case.time.max_steps:
-            self.n_steps = min(self.n_steps, case.time.max_steps)
+        self._count_steps(0, 0.0)
         late = [t for t in case.output.snapshot_times if t > case.time.t_end]
         if late and self.rank == 0:  # kept for a resume to a later end, not taken by this run
             log.warning("%s: output.snapshot_times %s are after time.t_end = %g s: not taken by this run",
@@ -536,10 +534,11 @@ class Run:
         """The checkpoint's (structure state, the rest), if this run may resume from it."""
         mine, st = checkpoint.read(self.out, self.comm)
         then = str(st.get("case", ""))
-        said = physics_changes(then, _physics(self.case, self.material, self._caller_initial))
+        said = physics_changes(then, _physics(self.case, self.material, self._caller_initial), step="dt" in st)
         if then and said:
+            older = "" if "dt" in st else " (a checkpoint of an older fsi, which does not record its dt: not the time step)"
             raise FsiError(f"--resume {self.out}: the checkpoint is of another case ({said}); resume with the "
-                           f"case it was written with (only {RESUMABLE_CHANGES} may change)")
+                           f"case it was written with (only {RESUMABLE_CHANGES} may change{older})")
         return mine, st
 
     def _resume(self, mine, st):
@@ -565,6 +564,17 @@ class Run:
         self.wall_before = float(st.get("wall_seconds", 0.0))  # older checkpoints: this part only
         self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > self.snapped_until)
         log.info("%s: resumed at step %d, t = %.6e s", self.case.name, s.step_index, s.t)
+        then_dt = float(st.get("dt", self.dt))
+        since = (int(st.get("dt_since_step", 0)), float(st.get("dt_since_t", 0.0)))  # older checkpoints: 0
+        if then_dt != self.dt:
+            self._count_steps(s.step_index, s.t)
+            if s.step_index < self.n_steps:
+                log.info("%s: time.dt = %.6e s from here on (the checkpoint's steps took %.6e s)", self.case.name,
+                         self.dt, then_dt)
+                since = (s.step_index, s.t)
+            else:  # no step left: the run's dt stays the one its steps took (its summary says so)
+                self.dt = then_dt
+        self._count_steps(*since)
         if s.step_index >= self.n_steps:
             log.info("%s: nothing to run: the checkpoint is at or past the end asked for (time.t_end = %.6e s, "
                      "time.max_steps = %d: step %d)", self.case.name, self.case.time.t_end,
@@ -584,12 +594,20 @@ class Run:
         if error is not None:
             raise error
 
+    def _count_steps(self, step, t):
+        """n_steps (all the run's steps, capped by time.max_steps) and steps_to_end, for the
+        present dt taken from ``step`` at time ``t`` on (0, 0 unless a resume changed the dt)."""
+        self._dt_since = (step, t)
+        self.n_steps = self.steps_to_end = step + int(math.ceil((self.case.time.t_end - t) / self.dt - 1e-9))
+        if self.case.time.max_steps:
+            self.n_steps = min(self.n_steps, self.case.time.max_steps)
+
     def _check_checkpoint(self, st):
         """The checkpoint's arrays fit this run and are finite, before any is used."""
         shapes = {"v": self.grid.vector_shape, "X": self.solver.X.shape}
         bad = [f"{k} has shape {np.shape(st[k])}, this run {shape}" for k, shape in shapes.items()
                if np.shape(st[k]) != shape]
-        bad += [f"{k} is not finite" for k in ("v", "X", "t", "dissipated", "E0", "wall_seconds")
+        bad += [f"{k} is not finite" for k in ("v", "X", "t", "dissipated", "E0", "wall_seconds", "dt")
                 if k in st and not np.all(np.isfinite(np.asarray(st[k], dtype=float)))]
         if not bad:
             bad += [f"{k} = {st[k]} is not a count" for k in ("step", "rows", "snapshots")
@@ -606,7 +624,8 @@ class Run:
         checkpoint.write(self.out, self.comm, state, v=self._global(s.v), X=s.X, t=s.t, step=s.step_index,
                          dissipated=self.dissipated, rows=self.rows, snapshots=self.snapshots, E0=self.E0,
                          A0=self.A0, snapshot_times=np.array(self.snap_times, dtype=float),
-                         snapped_until=self.snapped_until, material=self.fingerprint,
+                         snapped_until=self.snapped_until, material=self.fingerprint, dt=self.dt,
+                         dt_since_step=self._dt_since[0], dt_since_t=self._dt_since[1],
                          case=_physics(self.case, self.material, self._caller_initial), wall_seconds=self._wall())
         self.checkpointed = s.step_index  # on file now (rank 0 wrote it or raised)
 
@@ -724,7 +743,8 @@ class Run:
                      self.n_steps, len(s.X), self.E0)
         stop = {}
         restore_signals = note_signals(stop)
-        progress = _Progress(case.name, self.n_steps * dt, case.output.progress_seconds, self.rank)
+        progress = _Progress(case.name, s.t + (self.n_steps - s.step_index) * dt, case.output.progress_seconds,
+                             self.rank)
         t_start, ratio, last = s.t, math.nan, None
         where = f"{case.name}: step {s.step_index + 1}, t = {s.t + 0.5 * dt:.6e} s"  # the step under way
         try:
@@ -782,8 +802,8 @@ class Run:
             summary = self._summary()  # the end's writes, too, fail as the steps' do
         except (InstabilityError, SolidSolveError) as e:
             self.write_checkpoint(before)  # the last good state: the failed step was not committed
-            again = (f"; another time.dt is another run: start it afresh (-o), as a --resume goes on with the "
-                     f"checkpoint's dt" if "try time.dt" in str(e) else "")
+            again = (f"; go on from it with a smaller time step: fsi run {self.out / 'case.toml'} --resume {self.out} "
+                     f"--set time.dt=..." if "try time.dt" in str(e) else "")
             raise type(e)(f"{e}\n(output so far and a checkpoint of step {s.step_index} are in {self.out}{again})") from e
         except OSError as e:  # a full disk, a quota: no new checkpoint (it would fail too)
             kept = (f"and its checkpoint of step {self.checkpointed}; make room and continue with --resume "
@@ -839,6 +859,9 @@ def _clear_outputs(out: Path):
 
 # The run's guards: they stop a run, never change its results, so a resume may change them.
 _GUARDS = ("ib.max_marker_gap", "time.cfl_limit")
+# The time step: a resume may change it (the steps after the checkpoint take the new one; the
+# scheme is one-step, its state v^n and X^n), given a checkpoint that records its dt.
+_STEP = ("time.dt", "time.safety")
 
 
 def _physics(case: cfg.Case, material=None, initial=None) -> str:
@@ -860,13 +883,18 @@ def _physics(case: cfg.Case, material=None, initial=None) -> str:
                      for k, v in vals.items())
 
 
-RESUMABLE_CHANGES = "time.t_end, time.max_steps, the guards ib.max_marker_gap and time.cfl_limit, and [output]"
+RESUMABLE_CHANGES = ("time.t_end, time.max_steps, the time step (time.dt, time.safety), the guards "
+                     "ib.max_marker_gap and time.cfl_limit, and [output]")
 
 
-def physics_changes(then: str, now: str) -> str:
-    """What differs between two :func:`_physics` texts ("key: old then, new now, ..."; "": nothing).
-    A key an older fsi did not write (solid.params, say) is no change where ``now`` has its default."""
+def physics_changes(then: str, now: str, step: bool = True) -> str:
+    """What differs between two :func:`_physics` texts ("key: old then, new now, ..."; "": nothing),
+    the time step aside (``step``: a checkpoint that records its dt). A key an older fsi did not
+    write (solid.params, say) is no change where ``now`` has its default."""
     old, new = _physics_values(then), _physics_values(now)
+    if step:
+        for k in _STEP:
+            old.pop(k, None), new.pop(k, None)
     if "solid.mesh_file" in old:  # an older fsi's, relative to the folder it ran from (this one)
         path = tomllib.loads(f"v = {old['solid.mesh_file']}")["v"]
         old["solid.mesh_file"] = cfg._toml_value(cfg.absolute_files({"mesh_file": path})["mesh_file"])

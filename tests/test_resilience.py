@@ -305,8 +305,9 @@ def guard_error(tmp_path, case, error):
     assert msg.count(", t = ") == 1  # said once, by the check or by the loop, not by both
     assert data_rows(out / "series.csv") == step + 1
     suggested = float(msg.split("time.dt = ")[1].split()[0].rstrip(","))
-    # That dt is another run (a resume keeps the checkpoint's): the message says so.
-    assert "another time.dt is another run: start it afresh (-o)" in msg, msg
+    # A resume from the checkpoint may take that dt: the message says how.
+    assert f"go on from it with a smaller time step: fsi run {out / 'case.toml'} --resume {out} --set time.dt=..." \
+        in msg, msg
     return msg, step, suggested
 
 
@@ -323,6 +324,31 @@ def test_guard_dt_far_too_large_membrane(tmp_path):
     case = membrane_case(f"time.dt={20 * auto!r}", "time.t_end=1.0")
     msg, step, dt = guard_error(tmp_path, case, InstabilityError)
     assert "max|v| dt/h" in msg and dt <= auto * (1 + 1e-3)
+
+
+def test_a_resume_takes_another_dt(tmp_path):
+    """A resume may change the time step (a run stopped as unstable goes on with the dt it
+    suggests, guard_error): the steps after the checkpoint take the new dt (the series' t steps
+    change there), and a later resume counts its steps to t_end from where the dt changed, not
+    as if all had taken it."""
+    first = 0.6 * stable_dt(membrane_case())
+    out, k = tmp_path / "out", 7
+    run_case(membrane_case(f"time.max_steps={k}", "time.t_end=1.0"), out)
+    record, dt = out / "case.toml", first / 2
+    more = run_case(cfg.load_case(record, [f"time.dt={dt!r}", f"time.max_steps={k + 20}"]), out, resume=True)
+    t = read_series(out / "series.csv")["t"]
+    assert more["steps"] == k + 20 and more["dt"] == dt and len(t) == k + 21
+    # Row 0 at t = 0, then one a step at its midpoint (where the solid is solved).
+    ends = np.concatenate([[0.0], first * np.arange(1, k + 1), k * first + dt * np.arange(1, 21)])
+    np.testing.assert_allclose(t, np.concatenate([[0.0], (ends[:-1] + ends[1:]) / 2]), rtol=1e-9)
+    end = ends[-1] + 10.5 * dt  # 11 more steps at dt, the last ending past t_end
+    last = run_case(cfg.load_case(record, [f"time.t_end={end!r}", "time.max_steps=0"]), out, resume=True)
+    t = read_series(out / "series.csv")["t"]
+    assert last["steps"] == k + 31 and end < t[-1] + dt / 2 < end + dt
+    with np.load(out / checkpoint.NAME) as z:
+        assert (float(z["dt"]), int(z["dt_since_step"]), float(z["dt_since_t"])) == (dt, k, pytest.approx(k * first))
+    done = run_case(cfg.load_case(record, [f"time.dt={dt / 3!r}"]), out, resume=True)  # at its end already
+    assert done["steps"] == k + 31 and done["dt"] == dt  # the dt its steps took
 
 
 def test_guard_non_finite(tmp_path):
