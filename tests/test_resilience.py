@@ -1001,3 +1001,18 @@ def test_an_explicit_dt_above_the_stability_estimate_is_said(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="fsi"):
         Run(membrane_case("time.t_end=0.05"), tmp_path / "b").series.close()
     assert "stability estimate" not in caplog.text
+
+
+def test_an_older_checkpoint_keeps_its_dt(tmp_path):
+    """A checkpoint of an older fsi records no dt: a resume with another one is refused (which
+    steps took which dt would not be known), naming the change; with its own dt it resumes."""
+    out = tmp_path / "out"
+    run_case(membrane_case("time.max_steps=3", "time.t_end=1.0"), out)
+    with np.load(out / checkpoint.NAME) as z:
+        older = {k: z[k] for k in z.files if k not in ("dt", "dt_since_step", "dt_since_t")}
+    np.savez(out / checkpoint.NAME, **older)
+    record = out / "case.toml"
+    with pytest.raises(FsiError, match=r"another case \(time.dt: .* then, 0.001 now\).*older fsi, which does not "
+                                       r"record its dt"):
+        run_case(cfg.load_case(record, ["time.dt=1e-3", "time.max_steps=5"]), out, resume=True)
+    assert run_case(cfg.load_case(record, ["time.max_steps=5"]), out, resume=True)["steps"] == 5
