@@ -10,6 +10,7 @@
 # is distributed); `FSI_DEMO_QUICK=1` for a few steps on a coarse grid.
 
 # +
+import logging
 import os
 import tempfile
 
@@ -18,6 +19,8 @@ from mpi4py import MPI
 from fsi import config as cfg
 from fsi.io import read_series
 from fsi.runner import run_case
+
+logging.basicConfig(format="%(message)s")  # fsi's warnings as plain lines, the same all through
 
 quick = os.environ.get("FSI_DEMO_QUICK") == "1"
 # One folder for all ranks (under mpirun): rank 0 makes it and tells the others.

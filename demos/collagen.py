@@ -17,6 +17,7 @@
 # `FSI_DEMO_QUICK=1` runs cases I and V briefly on a coarse grid.
 
 # +
+import logging
 import os
 import tempfile
 
@@ -25,6 +26,8 @@ from mpi4py import MPI
 from fsi.runner import run_case
 from fsi.studies import collagen
 from fsi.studies.batch import summary_table
+
+logging.basicConfig(format="%(message)s")  # fsi's warnings as plain lines, the same all through
 
 quick = os.environ.get("FSI_DEMO_QUICK") == "1"
 # One folder for all ranks (under mpirun): rank 0 makes it and tells the others.

@@ -16,6 +16,7 @@
 # under MPI as `mpirun -n 2 python demos/membrane_ellipse.py`.
 
 # +
+import logging
 import math
 import os
 import tempfile
@@ -26,6 +27,8 @@ from mpi4py import MPI
 from fsi import config as cfg
 from fsi.io import read_series
 from fsi.runner import run_case
+
+logging.basicConfig(format="%(message)s")  # fsi's warnings as plain lines, the same all through
 
 quick = os.environ.get("FSI_DEMO_QUICK") == "1"
 # -

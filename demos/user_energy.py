@@ -22,6 +22,7 @@
 # for a coarse mesh (a second or two).
 
 # +
+import logging
 import os
 
 import numpy as np
@@ -29,6 +30,8 @@ import ufl
 from mpi4py import MPI
 
 from fsi.solid import Material, NeoHookean, QuasiStaticSolid, disk_mesh
+
+logging.basicConfig(format="%(message)s")  # fsi's warnings as plain lines, the same all through
 
 quick = os.environ.get("FSI_DEMO_QUICK", "0") == "1"
 E, nu = 2.138e7, 0.27  # collagen, case I of the seed (dyn/cm^2)

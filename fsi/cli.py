@@ -96,10 +96,14 @@ def _one_process(command):
         from mpi4py import MPI
     except ImportError:  # pragma: no cover - mpi4py is a dependency
         return
-    if MPI.COMM_WORLD.size > 1:
-        raise FsiError(f"fsi {command} runs as one process, not under mpirun ({MPI.COMM_WORLD.size} ranks): it "
-                       f"starts its cases itself (-j JOBS at once); to run one case in parallel use "
-                       f"mpirun -n P fsi run CASE.toml")
+    # mpirun -n 1 too: a launcher's environment (OMPI_COMM_WORLD_SIZE, PMIX_RANK, PMI_RANK) passed
+    # on to the study's own case processes makes their MPI_Init fail, and the study then hung.
+    launched = command == "study" and any(k in os.environ for k in ("OMPI_COMM_WORLD_SIZE", "PMIX_RANK",
+                                                                     "PMI_RANK", "PMI_SIZE"))
+    if MPI.COMM_WORLD.size > 1 or launched:
+        why = "it starts its cases itself (-j JOBS at once)" if command == "study" else "it needs no ranks"
+        raise FsiError(f"fsi {command} runs as one process, not under mpirun ({MPI.COMM_WORLD.size} ranks): "
+                       f"{why}; to run one case in parallel use mpirun -n P fsi run CASE.toml")
 
 
 def cmd_study(args):

@@ -199,9 +199,11 @@ def time_step(case: cfg.Case, material=None) -> float:
             f"{case.fluid.density:g} and fluid.n = {case.fluid.n}) = {dt:.6g} s" if auto else f"time.dt = {dt!r} s")
     if not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"{what} is not a positive finite number: check those values' magnitudes")
-    if not auto and dt > estimate:  # it may well run (the estimate keeps a margin): say so
-        log.warning("time.dt = %g s is above the stability estimate %g s (the auto dt is %g x it): the run may "
-                    "stop as unstable", dt, estimate, case.time.safety)
+    from mpi4py import MPI
+
+    if not auto and dt > estimate and MPI.COMM_WORLD.rank == 0:  # it may well run (a margin): said, once
+        log.warning("%s: time.dt = %g s is above the stability estimate %g s (the auto dt is %g x it): the run may "
+                    "stop as unstable", case.name, dt, estimate, case.time.safety)
     if dt > case.time.t_end:
         raise ConfigError(f"{what} is longer than time.t_end = {case.time.t_end!r} s: the run would be one "
                           f"step past its end or none; give a longer time.t_end or a smaller time.dt")

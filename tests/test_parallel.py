@@ -126,6 +126,26 @@ def test_study_and_plot_refuse_mpirun_and_case_prints_once(tmp_path):
     assert not (tmp_path / "st").exists()
     p = subprocess.run(base + ["case", "I"], env=MPI_ENV, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0 and p.stdout.count("[fluid]") == 1
+    # mpirun -n 1: one rank, but its launcher's environment made each case's own MPI start fail,
+    # and the study then hung.
+    p = subprocess.run(base[:2] + ["1"] + base[3:] + ["study", "collagen", "--quick", "-o", str(tmp_path / "st")],
+                       env=MPI_ENV, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "fsi study runs as one process, not under mpirun (1 ranks)" in p.stderr, p.stderr
+
+
+def test_warnings_are_said_once_on_two_ranks(tmp_path):
+    """A time step above the stability estimate and a material that is not frame-indifferent are
+    warned about once, by rank 0, not once a rank."""
+    (tmp_path / "lin.py").write_text("import ufl\ndef psi(F):\n    e = ufl.sym(F - ufl.Identity(3))\n"
+                                     "    return 1e7 * ufl.inner(e, e) + 1e7 * ufl.tr(e) ** 2\n")
+    f = tmp_path / "case.toml"
+    f.write_text(cfg.dumps(CASES["collagen-2d"]()))
+    p = subprocess.run(["mpirun", "-n", "2", sys.executable, "-m", "fsi", "run", str(f), "-o", str(tmp_path / "o"),
+                        "--set", "time.dt=1e-5", "--set", "time.max_steps=1",  # it may stop as unstable: no matter
+                        "--set", f"solid.material={tmp_path / 'lin.py'}:psi"],
+                       env=MPI_ENV, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    said = p.stdout + p.stderr
+    assert said.count("is above the stability estimate") == 1 and said.count("is not frame-indifferent") == 1, said
 
 
 def test_a_file_check_of_rank_0_stops_every_rank_at_once(tmp_path):

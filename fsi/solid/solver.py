@@ -145,11 +145,12 @@ def _probe_material(material, msh, comm) -> tuple[float, float, np.ndarray]:
     if not modulus > 0:
         raise ConfigError(f"material {name!r}: its shear stiffness at F = I is {mu0:.6g}, not positive; give "
                           f"Material(..., modulus=...) (the stiffness scale of the solver's tolerances)")
-    if P0 > 1e-10 * modulus or abs(psi0) > 1e-10 * modulus:
+    said = comm.rank == 0  # the values are the same on every rank: said once, not once a rank
+    if said and (P0 > 1e-10 * modulus or abs(psi0) > 1e-10 * modulus):
         warnings.warn(f"material {name!r} is not stress-free or not zero at F = I (max |P(I)| = {P0:.3e}, "
                       f"psi(I) = {psi0:.3e}, modulus {modulus:.3e}): a pre-stressed reference, or a "
                       f"forgotten term (e.g. the J^(-2/3) of Ibar1, or the -3)?", stacklevel=3)
-    if abs(psi_rotated - psi_F) > 1e-8 * (abs(psi_F) + 1e-2 * modulus):
+    if said and abs(psi_rotated - psi_F) > 1e-8 * (abs(psi_F) + 1e-2 * modulus):
         rotation = "about x3 (of a plane-strain F) " if tdim == 2 else ""
         warnings.warn(f"material {name!r} is not frame-indifferent: psi(R F) = {psi_rotated:.6g} but psi(F) = "
                       f"{psi_F:.6g} for a rotation R {rotation}(at a fixed F != I), so a rigid rotation would strain "
