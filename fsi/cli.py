@@ -96,10 +96,11 @@ def _one_process(command):
         from mpi4py import MPI
     except ImportError:  # pragma: no cover - mpi4py is a dependency
         return
-    # mpirun -n 1 too: a launcher's environment (OMPI_COMM_WORLD_SIZE, PMIX_RANK, PMI_RANK) passed
+    # mpirun -n 1 too: its environment (Open MPI's OMPI_COMM_WORLD_SIZE, MPICH's PMI_SIZE) passed
     # on to the study's own case processes makes their MPI_Init fail, and the study then hung.
-    launched = command == "study" and any(k in os.environ for k in ("OMPI_COMM_WORLD_SIZE", "PMIX_RANK",
-                                                                     "PMI_RANK", "PMI_SIZE"))
+    # (Not PMIX_RANK: a singleton's children, a study started from a Python that imported
+    # mpi4py, have it too, and run.)
+    launched = command == "study" and any(k in os.environ for k in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE"))
     if MPI.COMM_WORLD.size > 1 or launched:
         why = "it starts its cases itself (-j JOBS at once)" if command == "study" else "it needs no ranks"
         raise FsiError(f"fsi {command} runs as one process, not under mpirun ({MPI.COMM_WORLD.size} ranks): "

@@ -220,6 +220,8 @@ class SolidConfig(_Section):
                    'your own is for an FE solid (solid.kind = "fe"); a membrane has its solid.stiffness and '
                    "starts as its solid.semi_axes' ellipse")
         _check(0 <= self.compression < 1, s, "compression", self.compression, "a value in [0, 1) is required")
+        _check(not self.params or self.kind == "fe", s, "params", self.params,
+               'parameters of an FE solid\'s material (solid.kind = "fe"); a membrane has its solid.stiffness')
         _check(not set(self.params) & {"E", "nu"}, s, "params", self.params,
                "E and nu are solid.E and solid.nu (they set the auto time step too); give them there")
         if not is_reference(self.material):  # a built-in's are known here; your own's when it is loaded

@@ -536,11 +536,10 @@ class Run:
         """The checkpoint's (structure state, the rest), if this run may resume from it."""
         mine, st = checkpoint.read(self.out, self.comm)
         then = str(st.get("case", ""))
-        said = physics_changes(then, _physics(self.case, self.material, self._caller_initial), step="dt" in st)
+        said = physics_changes(then, _physics(self.case, self.material, self._caller_initial))
         if then and said:
-            older = "" if "dt" in st else " (a checkpoint of an older fsi, which does not record its dt: not the time step)"
             raise FsiError(f"--resume {self.out}: the checkpoint is of another case ({said}); resume with the "
-                           f"case it was written with (only {RESUMABLE_CHANGES} may change{older})")
+                           f"case it was written with (only {RESUMABLE_CHANGES} may change)")
         return mine, st
 
     def _resume(self, mine, st):
@@ -561,12 +560,21 @@ class Run:
                     pvd.entries = [(float(t), f"fields/{name.format(k)}")
                                    for k, t in enumerate(st["snapshot_times"][: self.snapshots])]
         self.snap_times = list(st["snapshot_times"][: self.snapshots])
+        # The dt its steps took.
+        if "dt" in st:
+            then_dt = float(st["dt"])
+            if math.isclose(then_dt, self.dt, rel_tol=1e-12):  # an ulp off (another machine's auto dt):
+                self.dt = then_dt  # the run's own, so the resume is bitwise the uninterrupted run
+        else:  # an older fsi's checkpoint records none, but its steps took one all through
+            k = int(st["step"])
+            then_dt = float(st["t"]) / k if k else self.dt
+            if math.isclose(then_dt, self.dt, rel_tol=1e-9):
+                then_dt = self.dt
         # The requests not taken yet (a checkpoint of an older fsi: those after the last midpoint).
-        self.snapped_until = float(st.get("snapped_until", s.t - 0.5 * self.dt))
+        self.snapped_until = float(st.get("snapped_until", s.t - 0.5 * then_dt))
         self.wall_before = float(st.get("wall_seconds", 0.0))  # older checkpoints: this part only
         self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > self.snapped_until)
         log.info("%s: resumed at step %d, t = %.6e s", self.case.name, s.step_index, s.t)
-        then_dt = float(st.get("dt", self.dt))
         since = (int(st.get("dt_since_step", 0)), float(st.get("dt_since_t", 0.0)))  # older checkpoints: 0
         if then_dt != self.dt:
             self._count_steps(s.step_index, s.t)
@@ -862,7 +870,7 @@ def _clear_outputs(out: Path):
 # The run's guards: they stop a run, never change its results, so a resume may change them.
 _GUARDS = ("ib.max_marker_gap", "time.cfl_limit")
 # The time step: a resume may change it (the steps after the checkpoint take the new one; the
-# scheme is one-step, its state v^n and X^n), given a checkpoint that records its dt.
+# scheme is one-step, its state v^n and X^n).
 _STEP = ("time.dt", "time.safety")
 
 
@@ -889,14 +897,13 @@ RESUMABLE_CHANGES = ("time.t_end, time.max_steps, the time step (time.dt, time.s
                      "ib.max_marker_gap and time.cfl_limit, and [output]")
 
 
-def physics_changes(then: str, now: str, step: bool = True) -> str:
+def physics_changes(then: str, now: str) -> str:
     """What differs between two :func:`_physics` texts ("key: old then, new now, ..."; "": nothing),
-    the time step aside (``step``: a checkpoint that records its dt). A key an older fsi did not
-    write (solid.params, say) is no change where ``now`` has its default."""
+    the time step aside. A key an older fsi did not write (solid.params, say) is no change where
+    ``now`` has its default."""
     old, new = _physics_values(then), _physics_values(now)
-    if step:
-        for k in _STEP:
-            old.pop(k, None), new.pop(k, None)
+    for k in _STEP:
+        old.pop(k, None), new.pop(k, None)
     if "solid.mesh_file" in old:  # an older fsi's, relative to the folder it ran from (this one)
         path = tomllib.loads(f"v = {old['solid.mesh_file']}")["v"]
         old["solid.mesh_file"] = cfg._toml_value(cfg.absolute_files({"mesh_file": path})["mesh_file"])

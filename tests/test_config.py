@@ -46,6 +46,8 @@ def test_collagen_cases_in_cgs():
     ({"solid": {"material": "holzapfel-gasser-ogden", "params": {"k1": 1.0, "k2": 1.0}}}, "solid.params"),  # no fibres
     ({"solid": {"material": "holzapfel-gasser-ogden", "params": {"fibres": [[1, True]]}}}, "solid.params.fibres"),
     ({"solid": {"material": "mooney-rivlin", "params": {"c10": 1.0}}}, "solid.params"),  # c10 and E: one or the other
+    ({"solid": {"kind": "membrane", "material": "holzapfel-gasser-ogden",  # a membrane has no material
+                "params": {"k1": 1.0, "k2": 1.0, "fibres": [[1, 0]]}}}, "solid.params"),
     ({"time": {"dt": -1e-6}}, "time.dt"),
     ({"time": {"dt": "fast"}}, "time.dt"),
     ({"time": {"t_end": float("nan")}}, "time.t_end"),

@@ -1003,16 +1003,19 @@ def test_an_explicit_dt_above_the_stability_estimate_is_said(tmp_path, caplog):
     assert "stability estimate" not in caplog.text
 
 
-def test_an_older_checkpoint_keeps_its_dt(tmp_path):
-    """A checkpoint of an older fsi records no dt: a resume with another one is refused (which
-    steps took which dt would not be known), naming the change; with its own dt it resumes."""
+def test_an_older_checkpoint_resumes_with_another_dt(tmp_path):
+    """A checkpoint of an older fsi records no dt, but its steps took one: t / step. A resume
+    with another dt counts its steps from the checkpoint's, as with a newer checkpoint (it took
+    steps past t_end, counted from 0 at the new dt)."""
     out = tmp_path / "out"
-    run_case(membrane_case("time.max_steps=3", "time.t_end=1.0"), out)
+    first = run_case(membrane_case("time.max_steps=3", "time.t_end=1.0"), out)["dt"]
     with np.load(out / checkpoint.NAME) as z:
         older = {k: z[k] for k in z.files if k not in ("dt", "dt_since_step", "dt_since_t")}
     np.savez(out / checkpoint.NAME, **older)
-    record = out / "case.toml"
-    with pytest.raises(FsiError, match=r"another case \(time.dt: .* then, 0.001 now\).*older fsi, which does not "
-                                       r"record its dt"):
-        run_case(cfg.load_case(record, ["time.dt=1e-3", "time.max_steps=5"]), out, resume=True)
-    assert run_case(cfg.load_case(record, ["time.max_steps=5"]), out, resume=True)["steps"] == 5
+    end = 3 * first + 4.5e-3  # 5 more steps of 1e-3
+    more = run_case(cfg.load_case(out / "case.toml", ["time.dt=1e-3", "time.max_steps=0", f"time.t_end={end!r}"]), out,
+                    resume=True)
+    t = read_series(out / "series.csv")["t"]
+    assert more["steps"] == 8 and more["dt"] == 1e-3
+    np.testing.assert_allclose(np.diff(t)[3:], [(first + 1e-3) / 2] + [1e-3] * 4, rtol=1e-9)  # t: midpoints
+    assert t[-1] + 0.5e-3 == pytest.approx(3 * first + 5e-3, rel=1e-12)

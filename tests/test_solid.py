@@ -864,6 +864,8 @@ def test_a_builtins_params_come_from_the_case():
     ({"centre": ("0.5", "0.5")}, r"centre = \('0.5', '0.5'\) must be 2 finite numbers"),
     ({"centre": (True, 0.5)}, r"centre = \(True, 0.5\) must be 2 finite numbers"),
     ({"centre": [[0.5], 0.5]}, r"centre = \[\[0.5\], 0.5\] must be 2 finite numbers"),
+    ({"centre": [[0.5], [0.5]]}, r"centre = \[\[0.5\], \[0.5\]\] must be 2 finite numbers"),
+    ({"radius": np.True_}, r"radius = (np.)?True_? must be a positive number"),
 ])
 def test_mesh_parameters_are_numbers(kwargs, match):
     with pytest.raises(ConfigError, match="^mesh parameter " + match):

@@ -46,7 +46,7 @@ def as_solid_mesh(mesh):
 
 def _positive(name, value):
     try:  # a number, not a string or a bool that float() would take
-        ok = not isinstance(value, (str, bytes, bool)) and math.isfinite(float(value)) and float(value) > 0
+        ok = not isinstance(value, (str, bytes, bool, np.bool_)) and math.isfinite(float(value)) and float(value) > 0
     except (TypeError, ValueError):
         ok = False
     if not ok:
@@ -56,7 +56,8 @@ def _positive(name, value):
 
 def _point(name, value, dim):
     # Numbers, not strings or bools (which a float conversion would take) nor nested lists.
-    items = [value] if isinstance(value, str) else list(np.asarray(value, dtype=object).ravel())
+    raw = np.asarray(value, dtype=object)
+    items = [value] if isinstance(value, str) or raw.ndim > 1 else list(raw.ravel())
     ok = all(isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
              for x in items)
     p = np.array(items, dtype=float) if ok else np.array([np.nan])
