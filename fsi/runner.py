@@ -8,6 +8,7 @@ integrated by the midpoint rule. So E_s + E_k + dissipated is conserved to O(dt^
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import os
@@ -518,7 +519,7 @@ class Run:
                 _clear_outputs(self.out)
             self._start(X0)
         if self.rank == 0:  # the folder is this run's from here on
-            (self.out / "case.toml").write_text(cfg.dumps(case, record=True))
+            (self.out / "case.toml").write_text(cfg.dumps(self.case, record=True))
 
     # -- state -------------------------------------------------------------------------
     def _start(self, X0):
@@ -582,8 +583,9 @@ class Run:
                 log.info("%s: time.dt = %.6e s from here on (the checkpoint's steps took %.6e s)", self.case.name,
                          self.dt, then_dt)
                 since = (s.step_index, s.t)
-            else:  # no step left: the run's dt stays the one its steps took (its summary says so)
+            else:  # no step left: the run's dt stays the one its steps took (its summary and record say so)
                 self.dt = then_dt
+                self.case = dataclasses.replace(self.case, time=dataclasses.replace(self.case.time, dt=then_dt))
         self._count_steps(*since)
         if s.step_index >= self.n_steps:
             log.info("%s: nothing to run: the checkpoint is at or past the end asked for (time.t_end = %.6e s, "

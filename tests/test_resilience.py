@@ -349,6 +349,7 @@ def test_a_resume_takes_another_dt(tmp_path):
         assert (float(z["dt"]), int(z["dt_since_step"]), float(z["dt_since_t"])) == (dt, k, pytest.approx(k * first))
     done = run_case(cfg.load_case(record, [f"time.dt={dt / 3!r}"]), out, resume=True)  # at its end already
     assert done["steps"] == k + 31 and done["dt"] == dt  # the dt its steps took
+    assert cfg.load_case(record).time.dt == dt  # its record too
 
 
 def test_guard_non_finite(tmp_path):
