@@ -341,7 +341,7 @@ def test_a_resume_takes_another_dt(tmp_path):
     # Row 0 at t = 0, then one a step at its midpoint (where the solid is solved).
     ends = np.concatenate([[0.0], first * np.arange(1, k + 1), k * first + dt * np.arange(1, 21)])
     np.testing.assert_allclose(t, np.concatenate([[0.0], (ends[:-1] + ends[1:]) / 2]), rtol=1e-9)
-    end = ends[-1] + 10.5 * dt  # 11 more steps at dt, the last ending past t_end
+    end = float(ends[-1] + 10.5 * dt)  # 11 more steps at dt, the last ending past t_end (a float: numpy 2's repr)
     last = run_case(cfg.load_case(record, [f"time.t_end={end!r}", "time.max_steps=0"]), out, resume=True)
     t = read_series(out / "series.csv")["t"]
     assert last["steps"] == k + 31 and end < t[-1] + dt / 2 < end + dt
@@ -362,17 +362,18 @@ def test_guard_non_finite(tmp_path):
 
 
 def test_guard_solid_fails_by_name(tmp_path):
-    """A compression the coarse graded mesh cannot follow (0.6 it still can, with full Newton
-    steps). Where the solve fails depends on the mesh gmsh makes (measured: step 2 on Debian 12's
-    gmsh/dolfinx 0.5.2; the initial equilibrium itself on Debian 13's): either way the error names the step, the SNES reason and the worst J,
+    """A compression the coarse graded mesh cannot follow (0.66 it still can on Debian 13's mesh, since
+    a failed solve's retry takes a fresh tangent each iteration). Where the solve fails depends on
+    the mesh gmsh makes (measured: the initial equilibrium itself on Debian 12's gmsh/dolfinx 0.5.2,
+    step 4 on Debian 13's): either way the error names the step, the SNES reason and the worst J,
     and a mid-run failure keeps a resumable checkpoint of the last good step."""
-    case = collagen_case("solid.compression=0.62", "solid.interior_spacing=1.0", "time.t_end=1e-4")  # graded
+    case = collagen_case("solid.compression=0.7", "solid.interior_spacing=1.0", "time.t_end=1e-4")  # graded
     out = tmp_path / "out"
     with pytest.raises(SolidSolveError) as info:
         run_case(case, out)
     msg = str(info.value)
     if msg.startswith("I: step 0, t = 0"):
-        assert "has no equilibrium" in msg and "J" in msg and "solid.compression = 0.62" in msg, msg
+        assert "has no equilibrium" in msg and "J" in msg and "solid.compression = 0.7" in msg, msg
         assert "check the material (solid.E = 2.138e+07, solid.nu = 0.27)" in msg, msg
         return
     with np.load(out / checkpoint.NAME) as z:
