@@ -68,6 +68,30 @@ class _Section:
         pass
 
 
+def params_problem(params, builtin=None, given=()):
+    """What is wrong with solid.params ``params`` (None: nothing): E or nu among them; for the
+    built-in material ``builtin``, a name it does not take, or one it needs that neither they
+    nor ``given`` (other keywords it is made with) hold. One check for the case and for
+    fsi.solid.materials alike."""
+    if set(params) & {"E", "nu"}:
+        return "E and nu are solid.E and solid.nu (they set the auto time step too); give them there"
+    if builtin is None:
+        return None
+    required, optional = MATERIALS[builtin]
+    takes = required + optional
+    unknown = sorted(set(params) - set(takes))
+    if unknown:
+        return (f"{builtin!r} takes {', '.join(takes)} there (besides solid.E and solid.nu), not {', '.join(unknown)}"
+                if takes else
+                f"{builtin!r} takes solid.E and solid.nu alone (solid.params are for "
+                f"{', '.join(m for m in MATERIALS if any(MATERIALS[m]))} or your own material, "
+                f'solid.material = "file.py:name")')
+    missing = [k for k in required if k not in params and k not in given]
+    if missing:
+        return f"{builtin!r} needs {', '.join(missing)} there (it takes {', '.join(takes)})"
+    return None
+
+
 def _param(v, depth):
     """A solid.params value as fsi keeps it (numbers as floats), or None if it is none: a number,
     a bool, or a nonempty list of them ``depth`` deep (a fibre direction, a list of those)."""
@@ -222,22 +246,10 @@ class SolidConfig(_Section):
         _check(0 <= self.compression < 1, s, "compression", self.compression, "a value in [0, 1) is required")
         _check(not self.params or self.kind == "fe", s, "params", self.params,
                'parameters of an FE solid\'s material (solid.kind = "fe"); a membrane has its solid.stiffness')
-        _check(not set(self.params) & {"E", "nu"}, s, "params", self.params,
-               "E and nu are solid.E and solid.nu (they set the auto time step too); give them there")
-        if not is_reference(self.material):  # a built-in's are known here; your own's when it is loaded
-            required, optional = MATERIALS[self.material]
-            takes = required + optional
-            unknown = sorted(set(self.params) - set(takes))
-            _check(not unknown, s, "params", self.params,
-                   f"{self.material!r} takes {', '.join(takes)} there (besides solid.E and solid.nu), not "
-                   f"{', '.join(unknown)}" if takes else
-                   f"{self.material!r} takes solid.E and solid.nu alone (solid.params are for "
-                   f"{', '.join(m for m in MATERIALS if any(MATERIALS[m]))} or your own material, "
-                   f'solid.material = "file.py:name")')
-            missing = [k for k in required if k not in self.params]
-            _check(not missing, s, "params", self.params,
-                   f"{self.material!r} needs {', '.join(missing)} there (it takes {', '.join(takes)})")
-            if self.params:  # their values: the material's own checks (k1 >= 0, unit fibres, ...)
+        builtin = None if is_reference(self.material) else self.material  # your own's: when it is loaded
+        problem = params_problem(self.params, builtin)
+        _check(problem is None, s, "params", self.params, problem)
+        if builtin is not None and self.params:  # their values: the material's own checks (k1 >= 0, ...)
                 from fsi.solid.materials import make_material
 
                 make_material(self.material, own=self.params, E=self.E, nu=self.nu)
@@ -397,12 +409,7 @@ def case_from_dict(data: dict) -> Case:
             _unknown(key, list(SECTIONS) + ["name"], "")
         if not isinstance(value, dict):
             raise ConfigError(f"[{key}] must be a table of keys, got {value!r}")
-        cls = SECTIONS[key]
-        known = [f.name for f in fields(cls)]
-        for k in value:
-            if k not in known:
-                _unknown(k, known, f"{key}.")
-        sections[key] = cls(**value)
+        sections[key] = SECTIONS[key](**value)  # an unknown key is named there (_Section.__new__)
     return Case(name=data.get("name", "case"), **sections)
 
 

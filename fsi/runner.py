@@ -190,27 +190,32 @@ def time_step(case: cfg.Case, material=None) -> float:
     than the run (time.t_end)."""
     auto, estimate = case.time.dt == "auto", stable_dt(case, material)
     dt = case.time.safety * estimate if auto else case.time.dt
-    so = case.solid
-    if so.kind == "membrane":
-        stiffness = f"solid.stiffness = {so.stiffness:g}"
-    else:
-        fibres = solid_stiffness(case, material) - so.E
-        stiffness = f"solid.E = {so.E:g}" + (f" and the fibres' modulus {fibres:g}" if fibres else "")
-    what = (f"the auto time.dt (time.safety x the stability estimate, from {stiffness}, fluid.density = "
-            f"{case.fluid.density:g} and fluid.n = {case.fluid.n}) = {dt:.6g} s" if auto else f"time.dt = {dt!r} s")
+
+    def what():  # the dt and where it comes from, for an error (the fibres' modulus only then)
+        if not auto:
+            return f"time.dt = {dt!r} s"
+        so = case.solid
+        if so.kind == "membrane":
+            stiffness = f"solid.stiffness = {so.stiffness:g}"
+        else:
+            fibres = solid_stiffness(case, material) - so.E
+            stiffness = f"solid.E = {so.E:g}" + (f" and the fibres' modulus {fibres:g}" if fibres else "")
+        return (f"the auto time.dt (time.safety x the stability estimate, from {stiffness}, fluid.density = "
+                f"{case.fluid.density:g} and fluid.n = {case.fluid.n}) = {dt:.6g} s")
+
     if not (math.isfinite(dt) and dt > 0):
-        raise ConfigError(f"{what} is not a positive finite number: check those values' magnitudes")
+        raise ConfigError(f"{what()} is not a positive finite number: check those values' magnitudes")
     from mpi4py import MPI
 
     if not auto and dt > estimate and MPI.COMM_WORLD.rank == 0:  # it may well run (a margin): said, once
         log.warning("%s: time.dt = %g s is above the stability estimate %g s (the auto dt is %g x it): the run may "
                     "stop as unstable", case.name, dt, estimate, case.time.safety)
     if dt > case.time.t_end:
-        raise ConfigError(f"{what} is longer than time.t_end = {case.time.t_end!r} s: the run would be one "
+        raise ConfigError(f"{what()} is longer than time.t_end = {case.time.t_end!r} s: the run would be one "
                           f"step past its end or none; give a longer time.t_end or a smaller time.dt")
     steps = case.time.t_end / dt
     if steps > MAX_STEPS and not case.time.max_steps:  # days at the cheapest step: a slip of magnitude
-        raise ConfigError(f"{what}: time.t_end = {case.time.t_end!r} s would take {steps:.3g} steps, more than "
+        raise ConfigError(f"{what()}: time.t_end = {case.time.t_end!r} s would take {steps:.3g} steps, more than "
                           f"{MAX_STEPS:.0e}; check those values' magnitudes, or cap the run with time.max_steps")
     return dt
 

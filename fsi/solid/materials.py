@@ -233,10 +233,12 @@ def as_material(obj, params=None, where="material", own=None):
 
     from fsi import user_code
 
+    from fsi.config import params_problem
+
     params, own = params or {}, own or {}
-    if own and set(own) & {"E", "nu"}:
-        raise ConfigError(f"solid.params = {own}: E and nu are solid.E and solid.nu (they set the auto time "
-                          f"step too); give them there")
+    problem = params_problem(own)
+    if problem:
+        raise ConfigError(f"solid.params = {own}: {problem}")
     if isinstance(obj, str) and not user_code.is_reference(obj):
         return make_material(obj, own=own, **params)
     if isinstance(obj, str):
@@ -282,7 +284,7 @@ def make_material(name, own=None, **params):
     ``own`` (solid.params) the built-in's other parameters (fsi.config.MATERIALS names them);
     or a user's own, ``"path/file.py:attribute"`` (a function psi(F), a Material, or a Material
     subclass, made with ``params`` and ``own``)."""
-    from fsi.config import MATERIALS as TAKES
+    from fsi.config import params_problem
     from fsi.user_code import is_reference
 
     if is_reference(name):
@@ -291,16 +293,9 @@ def make_material(name, own=None, **params):
     if key not in MATERIALS:
         raise ConfigError(f"unknown material {name!r}; known: {', '.join(sorted(MATERIALS))}")
     own = own or {}
-    required, optional = TAKES[key]
-    takes = ", ".join(required + optional)
-    bad = sorted(set(own) - set(required + optional))
-    missing = [k for k in required if k not in own and k not in params]
-    if bad:
-        raise ConfigError(f"solid.params = {own}: the built-in {key!r} takes "
-                          + (f"{takes} there, not {', '.join(bad)}" if takes else "none (solid.E and solid.nu alone)"))
-    if missing:
-        raise ConfigError(f"solid.params = {own}: the built-in {key!r} needs {', '.join(missing)} there (it takes "
-                          f"{takes})")
+    problem = params_problem(own, key, given=params)
+    if problem:
+        raise ConfigError(f"solid.params = {own}: {problem}")
     try:
         return MATERIALS[key](**params, **own)
     except ConfigError as e:

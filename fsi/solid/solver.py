@@ -38,7 +38,7 @@ from petsc4py import PETSc
 from fsi import petsc_options
 from fsi.errors import ConfigError, SolidSolveError
 from fsi.solid import compat
-from fsi.solid.materials import Material
+from fsi.solid.materials import as_material
 from fsi.solid.meshes import as_solid_mesh
 
 REFRESH_ITERATIONS = 3  # see _newton: when a reused tangent is refreshed
@@ -205,7 +205,8 @@ class QuasiStaticSolid:
 
     Args:
         mesh: a :class:`~fsi.solid.meshes.SolidMesh` (or a bare dolfinx mesh).
-        material: a :class:`~fsi.solid.materials.Material`.
+        material: a :class:`~fsi.solid.materials.Material`, or any form solid.material takes
+            (fsi.solid.materials.as_material: a function psi(F), "file.py:name", ...).
         degree: Lagrange degree of the displacement.
         petsc_prefix: options prefix of the SNES (``-solid_snes_monitor`` etc.).
         reuse_jacobian: keep the factorised Jacobian across Newton iterations and
@@ -228,10 +229,7 @@ class QuasiStaticSolid:
                  quadrature_degree=None, dirichlet_tags=None, traction_tags=(), body_force=False,
                  rtol=1e-8, atol=0.0, max_iterations=30, max_bisections=4,
                  reuse_ratio=0.7):
-        if callable(material) and not isinstance(material, (Material, type)):
-            material = Material(psi=material, name=getattr(material, "__name__", None))
-        if not isinstance(material, Material):
-            raise ConfigError(f"material must be an fsi.solid Material or a function psi(F), got {material!r}")
+        material = as_material(material)  # a Material, a function psi(F), a subclass, "file.py:name", ...
         if isinstance(degree, bool) or not (isinstance(degree, (int, np.integer)) and 1 <= degree <= 4):
             raise ConfigError(f"solid degree = {degree!r} must be an integer in 1..4")
         if not isinstance(reuse_jacobian, (bool, np.bool_)):
