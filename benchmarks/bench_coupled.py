@@ -5,12 +5,19 @@ Both schemes: the seed's collocated one with Peskin's 4-point kernel, and the st
 one with the composite B-spline kernels (issue 6: a staggered step should cost no more than
 1.5x a collocated one).
 
+Last, the whole collagen study's wall time: `fsi study collagen` run as a user runs it, in a
+temporary folder (--study quick for its --quick form, none to skip it).
+
 Run: python benchmarks/bench_coupled.py [--steps K] [--warmup W] [--graded] [--schemes collocated:peskin4,staggered:cbs54]
-(the whole study's wall time is `fsi study collagen`'s summary: see the README).
+     [--study full|quick|none]
 """
 
 import argparse
 import math
+import os
+import subprocess
+import sys
+import tempfile
 import time
 
 from fsi import config as cfg
@@ -98,6 +105,8 @@ def main():
     ap.add_argument("--schemes", default="collocated:peskin4,staggered:cbs43,staggered:cbs54",
                     help="comma-separated scheme:kernel pairs")
     ap.add_argument("--sizes", default="64,128,256", help="comma-separated grid sizes n")
+    ap.add_argument("--study", choices=("full", "quick", "none"), default="full",
+                    help="time the whole collagen study on its defaults (full), its --quick form, or not")
     args = ap.parse_args()
     schemes = [tuple(x.split(":")) for x in args.schemes.split(",")]
     print(f"collagen case I (seed initial state), P1, boundary spacing h/2, interior spacing "
@@ -118,6 +127,26 @@ def main():
     print(f"\nspring-membrane ellipse, n = 256, {len(s.reference_positions)} markers: "
           f"{sum(t.values()):.2f} ms per step (fluid {t['fluid']:.2f}, bridge {t['bridge']:.2f}, "
           f"springs {t['solid']:.2f}); target <= 5 ms")
+    if args.study != "none":
+        study(args.study == "quick")
+
+
+def study(quick):
+    """The whole study's wall time, `fsi study collagen` as a user runs it (its own summary table
+    after it: each case's wall time, and what it computed)."""
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [sys.executable, "-m", "fsi", "study", "collagen", "-o", os.path.join(out, "collagen")]
+        cmd += ["--quick"] if quick else []
+        t0 = time.perf_counter()
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+    if done.returncode != 0:
+        sys.exit(f"{' '.join(cmd[2:])} failed ({done.returncode}):\n{done.stderr[-2000:]}")
+    print(f"\nfsi study collagen{' --quick' if quick else ''} (its defaults, {os.cpu_count()} cores): "
+          f"{wall:.1f} s wall; its summary:")
+    lines = done.stdout.splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith("case ") and "wall" in line)
+    print("\n".join(line for line in lines[head:] if not line.startswith("figures:")))
 
 
 if __name__ == "__main__":
