@@ -296,9 +296,11 @@ class QuasiStaticSolid:
             petsc_prefix + k in given for k in ("pc_type", "pc_factor_mat_solver_type",
                                                 "pc_factor_mat_ordering_type"))
         self._A = fem_petsc.create_matrix(self._jacobian_form, "baij" if self._blocked else None)
-        # The tangent without the boundary rows and columns eliminated: its mat-vec lifts a
-        # boundary increment into the interior's right-hand side (see _predict).
-        self._A_full = None  # made at the first tangent assembly
+        # The tangent's boundary columns before they are eliminated: their mat-vec lifts a
+        # boundary increment into the interior's right-hand side (see _predict). A column
+        # subset, not a copy of the whole tangent: the same sums (the other columns' terms are
+        # exact zeros), a fraction of the work (a mat-vec with the copy was 4% of the step).
+        self._K_b = None  # made at the first tangent assembly
         self._A.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
         self._set_up_snes(petsc_prefix)
 
@@ -325,6 +327,7 @@ class QuasiStaticSolid:
         self._xs = self._x.duplicate()
         self._f0 = self._b.duplicate()
         self._lift = self._b.duplicate()
+        self._gap_vec = None
         self._fnorms = []
         self._jac_ready = self._stale = self._full_newton = False
         self._extra_its = 0
@@ -542,10 +545,15 @@ class QuasiStaticSolid:
         A.zeroEntries()
         fem_petsc.assemble_matrix(A, self._jacobian_form)
         A.assemble()
-        if self._A_full is None:
-            self._A_full = A.duplicate(copy=True)
-        else:
-            A.copy(self._A_full, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        if self._K_b is None:
+            lo, hi = A.getOwnershipRange()
+            self._rows_is = PETSc.IS().createStride(hi - lo, lo, 1, comm=self.comm)
+            order = np.argsort(self._own_rows_global, kind="stable")
+            self._cols_is = PETSc.IS().createGeneral(self._own_rows_global[order], comm=self.comm)
+            self._cols_order = order  # the owned boundary rows in the columns' (sorted) order
+        self._K_b = A.createSubMatrix(self._rows_is, self._cols_is, submat=self._K_b)
+        if self._gap_vec is None:
+            self._gap_vec = self._K_b.createVecRight()
         # Rows and columns: symmetric (Cholesky); _predict carries du_b into the interior.
         A.zeroRowsColumns(self._own_rows_global, diag=self._k)
 
@@ -718,11 +726,9 @@ class QuasiStaticSolid:
         # its extrapolation) less K_ib (x_b - g), the coupling the eliminated columns no longer
         # carry.
         gap = x.getArray(readonly=True)[self._own_rows] - self._g
-        lift = self._dx.getArray()
-        lift[:] = 0.0
-        lift[self._own_rows] = gap
-        self._dx.stateIncrease()
-        self._A_full.mult(self._dx, self._lift)
+        self._gap_vec.getArray()[:] = gap[self._cols_order]
+        self._gap_vec.stateIncrease()
+        self._K_b.mult(self._gap_vec, self._lift)
         f0 = self._f0.getArray()
         f0[:] = residual - self._lift.getArray(readonly=True)
         f0[self._own_rows] = self._k * gap
