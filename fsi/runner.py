@@ -451,6 +451,16 @@ class Run:
             make_folder(outdir, flag, own=lambda name: bool(_OUTPUTS.fullmatch(name)) or name in _RECORDS)
             lock_folder(outdir, flag)
         self._on_rank0(folder)
+        try:
+            self._set_up(case, material, resume, resumed)
+        except BaseException:  # a refused set-up leaves the folder free (and its earlier output whole)
+            self.close()
+            raise
+
+    def _set_up(self, case, material, resume, resumed):
+        """Build the fluid, the structure and the loop, solve the initial state, and take the
+        folder (its earlier output replaced, or the checkpoint's state read in)."""
+        fl = case.fluid
         self.wall0, self.wall_before = time.perf_counter(), 0.0
         self.grid = PeriodicGrid(fl.n, fl.length, fl.dim)
         if self.comm.size > 1:  # the fluid grid in slabs over the ranks (P = 1: today's serial stepper)
@@ -752,6 +762,20 @@ class Run:
     def _gaps(self, X):
         return np.linalg.norm(X[self.pairs[:, 0]] - X[self.pairs[:, 1]], axis=1)
 
+    def close(self):
+        """Free the folder's lock and the series file of a Run made but not executed (execute frees
+        them itself); ``with Run(case, out) as run:`` does it at the block's end."""
+        if self.rank == 0:
+            if getattr(self, "series", None) is not None:
+                self.series.close()
+            unlock_folder(self.out)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
     # -- the loop ----------------------------------------------------------------------
     def execute(self) -> dict:
         s, dt, case = self.solver, self.dt, self.case
@@ -831,7 +855,7 @@ class Run:
             restore_signals()
             if self.rank == 0:
                 self.series.close()
-                unlock_folder(self.out)  # the run's writes are done (run_case frees it after a failed set-up)
+                unlock_folder(self.out)  # the run's writes are done (a failed set-up frees it in __init__)
         # A part that took no step (a resume already at its end) gives the series' last E/E0.
         progress.update(s.step_index, s.t, t_start, ratio if math.isfinite(ratio) or not summary
                         else summary["ratio_end"], force=True)

@@ -721,3 +721,25 @@ def test_a_run_frees_its_folders_lock_when_it_ends(tmp_path):
     assert not _lock_is_free(tmp_path / "out")
     run.execute()
     assert _lock_is_free(tmp_path / "out") and cfg.load_case(tmp_path / "out" / "case.toml").name == case.name
+
+
+def test_a_run_not_executed_frees_its_folder_when_closed(tmp_path):
+    """Run.close() (or the with block's end) frees the folder of a Run made but not executed, and
+    closes its series: another run may write there at once. A Run whose set-up fails frees it
+    itself."""
+    from fsi.runner import Run, run_case
+    from fsi.studies import collagen
+
+    case = collagen.cases(quick=True, overrides=["fluid.n=32", "time.t_end=1e-5", "output.fields=false"])[0]
+    with Run(case, tmp_path / "out") as run:
+        assert not _lock_is_free(tmp_path / "out") and not run.series._fh.closed
+    assert _lock_is_free(tmp_path / "out") and run.series._fh.closed
+    run.close()  # twice is harmless
+    assert run_case(case, tmp_path / "out")["steps"] > 0
+    # A Run whose own set-up fails (the initial state has no equilibrium) frees the folder too.
+    from fsi.errors import SolidSolveError
+
+    squeezed = collagen.cases(quick=True, overrides=["fluid.n=32", "solid.compression=0.9"])[0]
+    with pytest.raises(SolidSolveError) as failed:
+        Run(squeezed, tmp_path / "bad")
+    assert _lock_is_free(tmp_path / "bad")  # while `failed` still holds the exception

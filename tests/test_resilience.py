@@ -409,6 +409,7 @@ def test_guard_markers_drift_apart(tmp_path):
     assert gap > 2.5 and "leaks" in msg and "time.dt = " in msg
     run.solver.X_half = good
     run._check(rep, "case: step 1")  # the unperturbed state passes
+    run.close()
 
 
 def test_guard_through_the_cli_is_one_message(tmp_path):
@@ -628,7 +629,7 @@ def test_fresh_run_clears_an_earlier_runs_output(tmp_path):
     assert sorted(p.name for p in (out / "fields").iterdir()) == ["solid_mine.bp"]
     assert not (out / "checkpoint.npz").exists() and not (out / "summary.toml").exists()
     assert sorted(p.name for p in out.glob("snapshot_*.npz")) == ["snapshot_000.npz", "snapshot_mine.npz"]
-    run.series.close()
+    run.close()
     with pytest.raises(FsiError, match="no checkpoint.npz there"):
         run_case(longer, out, resume=True)
 
@@ -736,7 +737,7 @@ def test_geo_mesh_is_scaled_and_a_coarse_one_refused_without_sampling(tmp_path):
     for spacing in (0.5, 1.0):
         run = Run(collagen_case(*geo(1), f"solid.spacing={spacing}"), tmp_path / f"s{spacing}")
         widest.append(np.max(run._gaps(run.structure.reference_positions)) / run.grid.h)
-        run.series.close()
+        run.close()
     assert widest == [pytest.approx(0.5, rel=0.05), pytest.approx(1.0, rel=0.05)]
     # A .msh keeps its own sizes: this one's boundary is 0.1 cm = 3.2 h coarse.
     import gmsh
@@ -751,7 +752,7 @@ def test_geo_mesh_is_scaled_and_a_coarse_one_refused_without_sampling(tmp_path):
         gmsh.finalize()
     coarse = ['solid.shape="mesh"', f'solid.mesh_file="{tmp_path / "coarse.msh"}"', 'solid.initial="uniform"',
               "time.t_end=1e-5"]
-    Run(collagen_case(*coarse), tmp_path / "sampled").series.close()  # coarse, but sampled: it runs
+    Run(collagen_case(*coarse), tmp_path / "sampled").close()  # coarse, but sampled: it runs
     with pytest.raises(ConfigError, match=r"solid\.mesh_file = .*3\.2 h apart.*ib\.sample_spacing = 0"):
         Run(collagen_case(*coarse, "ib.sample_spacing=0"), tmp_path / "b")
 
@@ -823,7 +824,7 @@ def test_the_cfl_guard_trips_at_its_limit(tmp_path):
     run._check(dataclasses.replace(rep, max_speed=0.99 * speed), "membrane: step 1")
     with pytest.raises(InstabilityError, match="exceeds time.cfl_limit"):
         run._check(dataclasses.replace(rep, max_speed=1.01 * speed), "membrane: step 1")
-    run.series.close()
+    run.close()
 
 
 def test_a_full_disk_stops_the_run_with_its_step_and_loses_nothing(tmp_path):
@@ -968,7 +969,7 @@ def test_snapshot_times_after_the_end_are_said(tmp_path, caplog):
     import logging
 
     with caplog.at_level(logging.WARNING, logger="fsi"):
-        Run(membrane_case("time.t_end=0.05", "output.snapshot_times=[0.0, 0.02, 0.1]"), tmp_path).series.close()
+        Run(membrane_case("time.t_end=0.05", "output.snapshot_times=[0.0, 0.02, 0.1]"), tmp_path).close()
     assert "output.snapshot_times [0.1] are after time.t_end = 0.05 s: not taken by this run" in caplog.text
 
 
@@ -997,11 +998,11 @@ def test_an_explicit_dt_above_the_stability_estimate_is_said(tmp_path, caplog):
 
     auto = stable_dt(membrane_case())
     with caplog.at_level(logging.WARNING, logger="fsi"):
-        Run(membrane_case(f"time.dt={2 * auto!r}", "time.t_end=0.05"), tmp_path / "a").series.close()
+        Run(membrane_case(f"time.dt={2 * auto!r}", "time.t_end=0.05"), tmp_path / "a").close()
     assert "is above the stability estimate" in caplog.text and "the run may stop as unstable" in caplog.text
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="fsi"):
-        Run(membrane_case("time.t_end=0.05"), tmp_path / "b").series.close()
+        Run(membrane_case("time.t_end=0.05"), tmp_path / "b").close()
     assert "stability estimate" not in caplog.text
 
 
