@@ -25,6 +25,40 @@ def _rank():
         return 0
 
 
+class _Console:
+    """sys.stdout or sys.stderr, whose writes fail quietly once the console is gone (its reader
+    closed the pipe, a ``| head``; the terminal hung up): the run or study goes on to its end,
+    its files whole, instead of stopping at its next line of progress. The stream's descriptor
+    then points at /dev/null, so the interpreter's last flush succeeds too."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except OSError:
+            self._gone()
+            return len(text)
+
+    def flush(self):
+        try:
+            self._stream.flush()
+        except OSError:
+            self._gone()
+
+    def _gone(self):
+        try:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, self._stream.fileno())
+            os.close(null)
+        except (OSError, ValueError):  # no descriptor (a captured stream): the writes still fail quietly
+            pass
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def _setup_logging():
     # Rank-aware: rank 0 reports progress, other ranks only warnings.
     rank = _rank()
@@ -390,6 +424,8 @@ def main(argv=None) -> int:
         return 0
     if getattr(args, "jobs", 1) < 1:
         parser.error(f"--jobs must be at least 1, got {args.jobs}")
+    if not isinstance(sys.stdout, _Console):  # a second main() in one process: wrapped already
+        sys.stdout, sys.stderr = _Console(sys.stdout), _Console(sys.stderr)
     _setup_logging()
     agree = _error_agreement()
     try:

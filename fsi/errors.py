@@ -3,14 +3,21 @@
 import signal
 
 # A run or study stopped by a signal exits as the shell would report it (128 + the signal).
+# SIGHUP (a closed terminal, a dropped ssh session) stops it as SIGTERM does, unless it was
+# ignored when fsi started (nohup): that choice is the user's, and PETSc's set-up replaces it.
 EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
+if signal.getsignal(signal.SIGHUP) is not signal.SIG_IGN:
+    EXIT_STATUS[signal.SIGHUP] = 129
 
 
 def note_signals(stop: dict):
-    """Until the function returned is called, SIGINT and SIGTERM are noted in ``stop["sig"]`` (the
-    first of them), not raised, so a run or study stops where it chooses; outside the main thread
-    nothing is caught."""
+    """Until the function returned is called, SIGINT, SIGTERM and SIGHUP are noted in
+    ``stop["sig"]`` (the first of them), not raised, so a run or study stops where it chooses;
+    outside the main thread nothing is caught. SIGPIPE (the console's reader gone: a ``| head``)
+    is ignored from here on, as Python ignores it before PETSc's handler, which aborted the run
+    without its checkpoint: the run goes on, its console writes failing quietly."""
     try:
+        signal.signal(signal.SIGPIPE, signal.SIG_IGN)
         before = {sig: signal.signal(sig, lambda signum, frame: stop.setdefault("sig", signum))
                   for sig in EXIT_STATUS}
     except ValueError:  # not the main thread: no signal handling
@@ -35,7 +42,7 @@ class InstabilityError(FsiError, RuntimeError):
 
 
 class Interrupted(FsiError):
-    """SIGINT or SIGTERM arrived: the run stopped after a whole step, with a checkpoint."""
+    """SIGINT, SIGTERM or SIGHUP arrived: the run stopped after a whole step, with a checkpoint."""
 
     def __init__(self, message, status):
         super().__init__(message)

@@ -185,7 +185,7 @@ def test_kill9_then_resume_on_two_ranks(tmp_path):
     check_kill_and_resume(tmp_path, case, tmp_path / "ref" / "series.csv", every=20, ranks=2)
 
 
-@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGHUP, 129)])
 def test_signal_checkpoints_and_exits(tmp_path, serial_reference, sig, status):
     path = write_case(tmp_path, collagen_case(*SERIAL_SETS))
     out = tmp_path / "out"
@@ -200,6 +200,34 @@ def test_signal_checkpoints_and_exits(tmp_path, serial_reference, sig, status):
     done = run_cli("run", str(path), "--resume", str(out))
     assert done.returncode == 0, done.stderr
     assert_series_equal(out / "series.csv", serial_reference)
+
+
+def test_a_hang_up_under_nohup_or_a_closed_console_lets_the_run_end(tmp_path, serial_reference):
+    """SIGHUP ignored when fsi starts (nohup) stays ignored; a console whose reader is gone (a
+    ``| head``: SIGPIPE, then EPIPE on every write) stops nothing. Before, PETSc's handler
+    aborted the run at its next line of progress, with no final checkpoint or summary."""
+    path = write_case(tmp_path, collagen_case(*SERIAL_SETS))
+    ignore_hup = lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN)  # noqa: E731 (what nohup does)
+    for name, kw in (("nohup", dict(preexec_fn=ignore_hup, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)),
+                     ("pipe", dict(stdout=subprocess.PIPE, stderr=subprocess.STDOUT))):
+        out = tmp_path / name
+        p = subprocess.Popen(fsi_command("run", str(path), "-o", str(out)), **kw)
+        try:
+            if name == "pipe":
+                assert p.stdout.readline()  # the first line of progress, then the reader is gone
+                p.stdout.close()
+            deadline = time.monotonic() + 300
+            while not (out / "series.csv").exists() or data_rows(out / "series.csv") < 50:
+                assert p.poll() is None and time.monotonic() < deadline, f"{name}: the run ended early"
+                time.sleep(0.002)
+            p.send_signal(signal.SIGHUP) if name == "nohup" else None
+            assert p.wait(timeout=300) == 0, name
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        assert (out / "summary.toml").exists(), name
+        assert_series_equal(out / "series.csv", serial_reference)
 
 
 def test_a_signal_in_the_last_step_lets_the_run_end(tmp_path, monkeypatch):
