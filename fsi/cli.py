@@ -99,27 +99,35 @@ def cmd_run(args):
 
 
 def _keep_users_case_file(path: Path, out: Path, resume: bool = False):
-    """Refuse to run when the case file is the run's own record, out/case.toml, but not one fsi
-    wrote (the record would overwrite it: the user's comments and layout lost). A record fsi
-    wrote (headed cfg.RECORD_HEADER; an older fsi's: exactly its own dump), the way to resume,
-    may be rewritten."""
+    """Refuse to run when out/case.toml, where the run writes its case record, is there but not
+    one fsi wrote (the record would overwrite it: the user's comments and layout lost), whether
+    it is the case file run or another. A record fsi wrote (headed cfg.RECORD_HEADER; an older
+    fsi's, or an untouched ``fsi case``: exactly its own dump), the way to resume, may be
+    rewritten."""
     from fsi import config as cfg
     from fsi.errors import ConfigError
 
     record = out / "case.toml"
-    if not (record.exists() and path.resolve() == record.resolve()):
+    if not record.is_file():
         return
-    text = path.read_text()
+    try:
+        text = record.read_text()
+    except (OSError, UnicodeDecodeError):  # not readable as text: not fsi's
+        text = ""
     if text.startswith(cfg.RECORD_HEADER):
         return
     try:  # an older fsi's record: exactly its own dump
-        if text == cfg.dumps(cfg.load_case(path)):
+        if text == cfg.dumps(cfg.load_case(record)):
             return
     except ConfigError:  # not loadable alone: not known to be fsi's, so kept
         pass
-    fix = "copy it elsewhere and give the copy" if resume else "give another -o folder"
-    raise ConfigError(f"{path} is the file the run writes its case record to ({'--resume' if resume else '-o'} "
-                      f"{out}), and fsi did not write it: it would be overwritten, your comments with it; {fix}")
+    flag = "--resume" if resume else "-o"
+    if path.resolve() == record.resolve():
+        fix = "copy it elsewhere and give the copy" if resume else "give another -o folder"
+        raise ConfigError(f"{path} is the file the run writes its case record to ({flag} {out}), and fsi did not "
+                          f"write it: it would be overwritten, your comments with it; {fix}")
+    raise ConfigError(f"{flag} {out}: its case.toml, where the run writes its case record, is not one fsi wrote: it "
+                      f"would be overwritten, your comments with it; move it out of {out}, or give another folder")
 
 
 def _one_process(command):

@@ -137,13 +137,21 @@ def test_unusable_paths_are_one_line_errors(tmp_path):
 
 def test_a_users_case_file_is_not_overwritten(tmp_path):
     """fsi run case.toml -o . where case.toml is the user's own: refused (the run's record would
-    replace it, comments and all); a record fsi wrote is the way to go on, and may be rewritten."""
+    replace it, comments and all), as is running another case file there; a record fsi wrote is
+    the way to go on, and may be rewritten."""
     mine = "# my case, with notes\n" + fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=1e-5").stdout
     (tmp_path / "case.toml").write_text(mine)
     out = fsi_cli("run", "case.toml", "-o", ".", cwd=tmp_path)
     assert out.returncode == 2 and out.stderr.startswith(
         "fsi: error: case.toml is the file the run writes its case record to (-o .), and fsi did not write it"), out.stderr
     assert (tmp_path / "case.toml").read_text() == mine and sorted(p.name for p in tmp_path.iterdir()) == ["case.toml"]
+    # Another case file run into a folder that holds the user's own case.toml: refused too.
+    (tmp_path / "other.toml").write_text(mine)
+    out = fsi_cli("run", "other.toml", "-o", ".", cwd=tmp_path)
+    assert out.returncode == 2 and out.stderr.startswith(
+        "fsi: error: -o .: its case.toml, where the run writes its case record, is not one fsi wrote"), out.stderr
+    assert (tmp_path / "case.toml").read_text() == mine
+    (tmp_path / "other.toml").unlink()
     assert fsi_cli("run", "case.toml", "-o", "run", cwd=tmp_path).returncode == 0
     record = tmp_path / "run" / "case.toml"
     longer = fsi_cli("run", str(record), "-o", str(tmp_path / "run"), "--set", "time.t_end=2e-5")
