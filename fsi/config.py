@@ -373,10 +373,20 @@ class Case:
                f'a composite B-spline kernel needs fluid.scheme = "staggered"; with "{fl.scheme}" use one of '
                f"{tuple(k for k, v in _KERNEL_REGISTRY.items() if not v.staggered_only)}")
         margin = kernel_margin(self)
-        for c in so.centre:
-            _check(c - extent - margin >= 0 and c + extent + margin <= fl.length, "solid", "centre", so.centre,
-                   f"the solid (extent {extent:g} cm) plus a {margin:g} cm kernel margin must lie inside the box "
-                   f"[0, {fl.length:g}]")
+        size = ("semi_axes", so.semi_axes) if so.kind == "membrane" else ("radius", so.radius)
+        # What sets each term, named: a centre is blamed only where some centre would do.
+        reach = (f"the solid ({extent:g} cm from its centre: solid.{size[0]}) plus the "
+                 f"{self.ib.kernel} kernel's margin of {margin:g} cm ({kernel.width / 2 + 1:g} h, h = fluid.length / "
+                 f"fluid.n = {fl.length:g} / {fl.n})")
+        if 2 * (extent + margin) > fl.length:  # the three that decide it, named together
+            raise ConfigError(
+                f"solid.{size[0]} = {size[1]!r}, fluid.n = {fl.n}, fluid.length = {fl.length:g}: the solid does not fit "
+                f"in the box: {reach} on each side is {2 * (extent + margin):g} cm, wider than the box: it fits at no "
+                f"solid.centre; give a smaller solid.{size[0]}, a larger fluid.length, or a larger fluid.n (a "
+                f"thinner margin)")
+        lo, hi = extent + margin, fl.length - extent - margin
+        _check(all(lo <= c <= hi for c in so.centre), "solid", "centre", so.centre,
+               f"each coordinate must be in [{lo:g}, {hi:g}] cm: {reach} must lie inside the box [0, {fl.length:g}]")
 
     def replace(self, **sections) -> "Case":
         return dataclasses.replace(self, **sections)

@@ -128,6 +128,26 @@ def test_random_case_loads_or_names_key(section, key, value):
             assert math.isfinite(value) and got == value
 
 
+def test_a_solid_outside_the_box_names_what_decides_it():
+    """A solid that fits at no centre names its size, fluid.n (the margin is in cells) and
+    fluid.length, not the centre; one that would fit elsewhere names the centre's interval."""
+    for data in ({"solid": {"radius": 0.7}}, {"fluid": {"n": 8}}, {"fluid": {"length": 0.4}}):
+        with pytest.raises(ConfigError) as e:
+            cfg.case_from_dict(data)
+        said = str(e.value)
+        assert said.startswith("solid.radius = ") and "fluid.n = " in said and "fluid.length = " in said, said
+        assert "the solid does not fit in the box" in said and "it fits at no solid.centre" in said, said
+    with pytest.raises(ConfigError) as e:
+        cfg.case_from_dict({"fluid": {"n": 8}, "solid": {"kind": "membrane", "semi_axes": [0.2, 0.1]}})
+    assert str(e.value).startswith("solid.semi_axes = (0.2, 0.1), fluid.n = 8"), str(e.value)
+    with pytest.raises(ConfigError, match=r"solid\.centre = \(0\.15, 0\.5\) is invalid: each coordinate must be in "
+                                          r"\[0\.223438, 0\.776563\] cm: the solid \(0\.2 cm from its centre"):
+        cfg.case_from_dict({"solid": {"centre": [0.15, 0.5]}})
+    # At the interval's ends it fits.
+    margin = cfg.kernel_margin(cfg.Case())
+    cfg.case_from_dict({"solid": {"centre": [0.2 + margin, 0.8 - margin]}})
+
+
 def test_staggered_only_kernel_refused_on_collocated_grid():
     with pytest.raises(ConfigError, match="ib.kernel"):
         cfg.case_from_dict({"ib": {"kernel": "cbs43"}})
