@@ -509,8 +509,11 @@ class Run:
             given = "run_case's initial" if self._caller_initial is not None else f"solid.initial = {case.solid.initial!r}"
             which = given if own else f"{given}, solid.compression = {case.solid.compression}"
             smaller = "a smaller displacement from your u(X)" if own else "a smaller solid.compression"
+            # The seed's jumps: a finer mesh makes them worse (README), the smooth ellipse has none.
+            other = ('solid.initial = "ellipse" (the seed\'s jumps have no equilibrium on fine meshes)'
+                     if not own and case.solid.initial == "seed" else "a finer mesh (a smaller solid.spacing)")
             raise SolidSolveError(f"{case.name}: step 0, t = 0: the initial deformation ({which}) has no "
-                                  f"equilibrium: {e}; try {smaller} or a finer mesh, or check the "
+                                  f"equilibrium: {e}; try {smaller} or {other}, or check the "
                                   f"material (solid.E = {case.solid.E:g}, solid.nu = {case.solid.nu:g})") from e
         # The first solve has read what it will (a membrane has no PETSc solver at all).
         unread = petsc_options.unused("solid_") if fe else petsc_options.given("solid_")

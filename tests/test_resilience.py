@@ -403,6 +403,7 @@ def test_guard_solid_fails_by_name(tmp_path):
     if msg.startswith("I: step 0, t = 0"):
         assert "has no equilibrium" in msg and "J" in msg and "solid.compression = 0.7" in msg, msg
         assert "check the material (solid.E = 2.138e+07, solid.nu = 0.27)" in msg, msg
+        assert 'or solid.initial = "ellipse" (the seed\'s jumps' in msg, msg  # not "a finer mesh": worse for the seed
         return
     with np.load(out / checkpoint.NAME) as z:
         step, rows, v = int(z["step"]), int(z["rows"]), z["v"]

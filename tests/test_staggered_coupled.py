@@ -172,6 +172,7 @@ def test_seed_at_n256_fails_clearly_or_runs(tmp_path):
         text = str(e)
         print("n = 256, seed initial state:", text)
         assert "step 0, t = 0" in text and "solid.initial = 'seed'" in text and "no equilibrium" in text, text
+        assert 'try a smaller solid.compression or solid.initial = "ellipse"' in text, text
         return
     print("n = 256, seed initial state ran: drift", summary["area_drift_end"])
     assert abs(summary["area_drift_end"]) <= 5e-4, summary
