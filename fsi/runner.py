@@ -522,6 +522,14 @@ class Run:
                         "misspelt, or for a solver type not in use" if fe else
                         "they are for the FE solid's Newton solver; this solid is a membrane")
         self.E0 = self.structure.energy()
+        if not self.E0 > 0 and not resume and self.rank == 0:
+            so = case.solid
+            state = ("run_case's initial" if self._caller_initial is not None else
+                     f"solid.initial = {so.initial!r}, solid.compression = {so.compression:g}")
+            log.warning("%s: the initial strain energy E0 = %g: the solid starts unstrained (%s) and the fluid at "
+                        "rest, so nothing will move, and energy_ratio (E/E0) is NaN throughout%s", case.name, self.E0,
+                        state, "; the built-in states deform the disk of solid.centre and solid.radius, which may "
+                        "miss a mesh of your own" if so.shape == "mesh" and self._caller_initial is None else "")
         # In 3D the enclosed volume, from the boundary's triangles (P1; none above: NaN).
         self._triangles = (self.structure.solid.boundary_facets if fe and fl.dim == 3 else None)
         self.A0 = self._enclosed(X0)

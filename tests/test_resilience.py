@@ -389,6 +389,23 @@ def test_guard_non_finite(tmp_path):
     assert "no longer finite" in msg and step == 0
 
 
+def test_an_unstrained_start_is_warned_about(tmp_path, caplog):
+    """solid.initial = "none" (or compression 0): E0 = 0, nothing moves and E/E0 is NaN all
+    through; the run says so at its start rather than writing NaNs without a word."""
+    import logging
+
+    for sets in (['solid.initial="none"'], ["solid.compression=0.0"]):
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="fsi"):
+            run_case(collagen_case(*sets, "time.t_end=1e-5"), tmp_path / sets[0][6:13])
+        said = [r.message for r in caplog.records if "initial strain energy E0 = 0" in r.message]
+        assert len(said) == 1 and "nothing will move" in said[0] and "solid.initial = " in said[0], caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        run_case(collagen_case("time.t_end=1e-5"), tmp_path / "strained")
+    assert "initial strain energy" not in caplog.text
+
+
 def test_guard_solid_fails_by_name(tmp_path):
     """A compression the coarse graded mesh cannot follow (0.66 it still can on Debian 13's mesh, since
     a failed solve's retry takes a fresh tangent each iteration). Where the solve fails depends on
