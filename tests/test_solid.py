@@ -903,3 +903,42 @@ def test_fibre_modulus_is_the_energys_stiffest_direction(fibres, tension_only, d
         sides = [(fibre_psi(n, 2 * s * eps) - 2 * fibre_psi(n, s * eps)) / eps**2 for s in (1, -1)]  # psi(0) = 0
         best = max(best, *sides)
     assert hgo.fibre_modulus(dim) == pytest.approx(best, rel=2e-3)
+
+
+def test_a_mesh_file_without_cell_tags_is_one_domain(tmp_path, capfd):
+    """A .geo without Physical Surface, or a meshio file without gmsh:physical data, is the
+    whole domain, tagged 1 (before: refused, "tag the domain"), and meshio's warnings about the
+    missing tags are not printed."""
+    import meshio
+
+    geo = tmp_path / "square.geo"
+    geo.write_text("Point(1) = {0.35, 0.35, 0, 1};\nPoint(2) = {0.65, 0.35, 0, 1};\nPoint(3) = {0.65, 0.65, 0, 1};\n"
+                   "Point(4) = {0.35, 0.65, 0, 1};\nLine(1) = {1, 2};\nLine(2) = {2, 3};\nLine(3) = {3, 4};\n"
+                   "Line(4) = {4, 1};\nCurve Loop(1) = {1, 2, 3, 4};\nPlane Surface(1) = {1};\n")
+    square = load_mesh(geo, spacing=0.05, comm=MPI.COMM_SELF)
+    x, cells = square.geometry.x, square.geometry.dofmap
+    cells = compat.adjacency_array(cells, square.topology.index_map(2).size_local)
+    vtu = tmp_path / "square.vtu"
+    meshio.write(vtu, meshio.Mesh(x, [("triangle", cells)]))  # no cell data at all
+    capfd.readouterr()
+    again = load_mesh(vtu, comm=MPI.COMM_SELF)
+    assert "Appending zeros" not in capfd.readouterr().err
+    for m in (square, again):
+        assert set(m.cell_tags.values) == {1} and len(m.cell_tags.values) == m.topology.index_map(2).size_local
+        area = fem.assemble_scalar(compat.form(1.0 * ufl.dx(domain=m.mesh)))
+        assert area == pytest.approx(0.09, rel=1e-12)
+
+
+def test_a_new_forms_compile_says_nothing(caplog):
+    """The JIT's first compile of a form (distutils under cffi) logs each gcc command line at INFO
+    on the root logger, which it sets to INFO: a user's script saw them. compat.form drops them
+    and leaves the root logger's level as it was."""
+    import logging
+    import time
+
+    caplog.set_level(logging.WARNING)  # the root logger's level, as logging.basicConfig leaves it
+    caplog.handler.setLevel(logging.NOTSET)  # and a handler that would show all that reaches it
+    m = create_unit_square(MPI.COMM_SELF, 2, 2)
+    compat.form(time.time() * ufl.dx(domain=m))  # a constant no form had: compiled now
+    assert not [r for r in caplog.records if r.name == "root" and r.levelno < logging.WARNING], caplog.text
+    assert logging.getLogger().level == logging.WARNING

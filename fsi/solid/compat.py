@@ -8,7 +8,9 @@ APIs listed here; everything else it uses is the same at both tags
 ``fem.locate_dofs_topological``, ``mesh.exterior_facet_indices``, ``io.XDMFFile``).
 """
 
+import contextlib
 import inspect
+import logging
 
 import numpy as np
 from dolfinx import fem
@@ -59,14 +61,32 @@ def _jit(callable_):
     return {key: {"cffi_extra_compile_args": list(JIT_FLAGS)}}
 
 
+@contextlib.contextmanager
+def _quiet_compiler():
+    """A new form's compile without its chatter: distutils (under cffi) sets the root logger to
+    INFO and logs each gcc command line there, so a user's own script saw them among its output
+    (the CLI filters them itself). Its root-logger messages below WARNING are dropped while it
+    compiles, and the root logger's level is put back after."""
+    root = logging.getLogger()
+    level, drop = root.level, lambda record: record.levelno >= logging.WARNING
+    root.addFilter(drop)
+    try:
+        yield
+    finally:
+        root.removeFilter(drop)
+        root.setLevel(level)
+
+
 def form(ufl_form):
     """fem.form with :data:`JIT_FLAGS`."""
-    return fem.form(ufl_form, **_jit(fem.form))
+    with _quiet_compiler():
+        return fem.form(ufl_form, **_jit(fem.form))
 
 
 def expression(expr, points):
     """fem.Expression with :data:`JIT_FLAGS`."""
-    return fem.Expression(expr, points, **_jit(fem.Expression.__init__))
+    with _quiet_compiler():
+        return fem.Expression(expr, points, **_jit(fem.Expression.__init__))
 
 
 def eval_expression(expr, mesh, cells):

@@ -8,6 +8,7 @@ axis) and 3; a polygon tags edge i (from vertex i to i+1) as i + 1.
 """
 
 import contextlib
+import io
 import math
 import os
 import tempfile
@@ -292,7 +293,9 @@ def load_mesh(path, comm=None, gdim=None, spacing=None, box=None):
         else:
             import meshio
 
-            with tempfile.TemporaryDirectory() as tmp:
+            with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stderr(io.StringIO()):
+                # (meshio prints a warning per untagged block, "Appending zeros...", to stderr: the
+                # missing tags are made below)
                 tmp_msh = os.path.join(tmp, "converted.msh")
                 meshio.write(tmp_msh, meshio.read(path), file_format="gmsh22", binary=False)
                 gmsh.open(tmp_msh)
@@ -300,8 +303,11 @@ def load_mesh(path, comm=None, gdim=None, spacing=None, box=None):
         if gdim is None:
             _, xyz, _ = gmsh.model.mesh.getNodes()
             gdim = 2 if np.allclose(xyz.reshape(-1, 3)[:, 2], 0.0) else 3
-        if not gmsh.model.getPhysicalGroups(gmsh.model.getDimension()):
-            raise ValueError(f"{path} has no physical group of cells: tag the domain")
+        top = gmsh.model.getDimension()
+        if not gmsh.model.getPhysicalGroups(top):
+            # No cell tags (a .geo without Physical Surface, a meshio file without gmsh:physical):
+            # the whole domain is the solid, as gmsh itself would mesh it; tag 1.
+            gmsh.model.addPhysicalGroup(top, [t for _, t in gmsh.model.getEntities(top)], 1)
 
     if comm.rank == 0:
         with _gmsh_session() as gmsh:
