@@ -838,7 +838,8 @@ class Run:
                 if signum and n < self.n_steps:
                     self.write_checkpoint()
                     raise Interrupted(f"{case.name}: stopped by {signal.Signals(signum).name} after step {n} "
-                                      f"(t = {s.t:.6e} s); checkpoint written; continue with --resume {self.out}",
+                                      f"(t = {s.t:.6e} s); checkpoint written; continue with --resume {self.out}"
+                                      + (f" (on {self.comm.size} MPI ranks, as it ran)" if self.comm.size > 1 else ""),
                                       EXIT_STATUS[signum])
             # Snapshots asked for between the last step's midpoint and t_end (t_end itself, often)
             # show that step, at its midpoint time, as every snapshot does (the solid is solved
@@ -854,8 +855,10 @@ class Run:
             summary = self._summary()  # the end's writes, too, fail as the steps' do
         except (InstabilityError, SolidSolveError) as e:
             self.write_checkpoint(before)  # the last good state: the failed step was not committed
-            again = (f"; go on from it with a smaller time step: fsi run {self.out / 'case.toml'} --resume {self.out} "
-                     f"--set time.dt=..." if "try time.dt" in str(e) else "")
+            # A checkpoint resumes on as many ranks as wrote it: the command says so.
+            launch = f"mpirun -n {self.comm.size} " if self.comm.size > 1 else ""
+            again = (f"; go on from it with a smaller time step: {launch}fsi run {self.out / 'case.toml'} --resume "
+                     f"{self.out} --set time.dt=..." if "try time.dt" in str(e) else "")
             raise type(e)(f"{e}\n(output so far and a checkpoint of step {s.step_index} are in {self.out}{again})") from e
         except OSError as e:  # a full disk, a quota: no new checkpoint (it would fail too)
             kept = (f"and its checkpoint of step {self.checkpointed}; make room and continue with --resume "

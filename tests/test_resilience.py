@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -202,6 +203,15 @@ def test_signal_checkpoints_and_exits(tmp_path, serial_reference, sig, status):
     assert_series_equal(out / "series.csv", serial_reference)
 
 
+def test_a_signal_to_a_parallel_run_says_to_resume_on_its_ranks(tmp_path):
+    """SIGTERM to mpirun -n 2 reaches the ranks: they stop after the same step with a checkpoint,
+    and the message says the resume must run on 2 ranks too (a serial one is refused)."""
+    path = write_case(tmp_path, collagen_case(*SERIAL_SETS))
+    code, err = start_and_stop(path, tmp_path / "out", signal.SIGTERM, after_rows=50, ranks=2)
+    assert "stopped by SIGTERM after step" in err and "(on 2 MPI ranks, as it ran)" in err, (code, err)
+    assert (tmp_path / "out" / checkpoint.NAME).exists()
+
+
 def test_a_hang_up_under_nohup_or_a_closed_console_lets_the_run_end(tmp_path, serial_reference):
     """SIGHUP ignored when fsi starts (nohup) stays ignored; a console whose reader is gone (a
     ``| head``: SIGPIPE, then EPIPE on every write) stops nothing. Before, PETSc's handler
@@ -337,6 +347,23 @@ def guard_error(tmp_path, case, error):
     assert f"go on from it with a smaller time step: fsi run {out / 'case.toml'} --resume {out} --set time.dt=..." \
         in msg, msg
     return msg, step, suggested
+
+
+@pytest.mark.mpi
+def test_a_parallel_runs_resume_hint_says_mpirun(tmp_path):
+    """The command a failed run suggests resumes it as it ran: on 2 ranks with mpirun -n 2 (a
+    checkpoint resumes on as many ranks as wrote it), serial without."""
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    out = Path(comm.bcast(str(tmp_path / "out"), root=0))
+    auto = 0.6 * stable_dt(collagen_case())
+    with pytest.raises(InstabilityError) as info:
+        run_case(collagen_case(f"time.dt={20 * auto!r}", "time.t_end=1e-3"), out)
+    msg = str(info.value)
+    launch = f"mpirun -n {comm.size} " if comm.size > 1 else ""
+    assert f"go on from it with a smaller time step: {launch}fsi run {out / 'case.toml'} --resume {out}" in msg, msg
+    assert comm.size > 1 or "mpirun" not in msg
 
 
 def test_guard_dt_far_too_large_fe(tmp_path):
