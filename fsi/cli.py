@@ -86,6 +86,14 @@ def cmd_run(args):
     from fsi import config as cfg
     from fsi.runner import run_case
 
+    if args.case is None:  # --resume DIR alone continues DIR's run as recorded
+        if not args.resume:
+            raise FsiError("fsi run: give a case file (fsi run CASE.toml -o DIR), or --resume DIR to continue "
+                           "DIR's run (its DIR/case.toml)")
+        args.case = str(Path(args.resume) / "case.toml")
+        if not Path(args.case).is_file():
+            raise FsiError(f"--resume {args.resume}: no case.toml there (not a run's folder?); give the case file "
+                           f"too: fsi run CASE.toml --resume {args.resume}")
     case = cfg.load_case(args.case, args.set)
     _keep_users_case_file(Path(args.case), Path(args.resume or args.output), bool(args.resume))
     try:
@@ -300,13 +308,13 @@ def cmd_case(args):
     from fsi import config as cfg
     from fsi.studies import collagen
 
-    if args.name == "default":
+    if args.name.lower() == "default":
         case = cfg.case_from_dict(cfg.apply_overrides({}, args.set))
     else:
         rows = {s.case: s for s in collagen.TABLE1}
-        if args.name not in rows:
+        if args.name.upper() not in rows:  # case III or iii
             raise FsiError(f"case {args.name!r}: 'default' or one of the collagen cases {list(rows)}")
-        case = cfg.case_from_dict(cfg.apply_overrides(collagen.case_data(rows[args.name]), args.set))
+        case = cfg.case_from_dict(cfg.apply_overrides(collagen.case_data(rows[args.name.upper()]), args.set))
     if _rank() == 0:  # once, also under mpirun
         sys.stdout.write(cfg.dumps(case))
     return 0
@@ -324,7 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
                               "-solid_pc_type lu or -solid_snes_monitor (fsi study passes them to its cases "
                               "too); an option's value is the next word unless that is an option itself or an "
                               "existing file")
-    r.add_argument("case", help="a TOML case file")
+    r.add_argument("case", nargs="?", help="a TOML case file (with --resume DIR: DIR/case.toml if not given)")
     where = r.add_mutually_exclusive_group(required=True)
     where.add_argument("-o", "--output", help="output directory")
     where.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its newest checkpoint")

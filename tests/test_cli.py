@@ -40,6 +40,9 @@ def test_case_prints_a_loadable_case(tmp_path):
     (tmp_path / "v.toml").write_text(out.stdout)
     case = cfg.load_case(tmp_path / "v.toml")
     assert case.fluid.n == 64 and case.solid.E == 4.762e7
+    assert fsi_cli("case", "v", "--set", "fluid.n=64").stdout == out.stdout  # the name in either case
+    bad = fsi_cli("case", "VI")
+    assert bad.returncode == 2 and "case 'VI': 'default' or one of the collagen cases" in bad.stderr, bad.stderr
 
 
 def test_run_writes_series_fields_and_summary(tmp_path):
@@ -203,6 +206,15 @@ def test_a_resume_with_no_step_left_reports_the_last_ratio(tmp_path):
     ratio = [ln.split("E/E0=")[1].split()[0] for ln in first.stderr.splitlines() if "step 6 t=" in ln][-1]
     last = [ln for ln in again.stderr.splitlines() if "step 6 t=" in ln][-1]
     assert f"E/E0={ratio} ETA 0 s" in last, again.stderr
+    # --resume DIR alone runs DIR/case.toml, the record: two more steps.
+    more = fsi_cli("run", "--resume", "r", "--set", "time.max_steps=8", cwd=tmp_path)
+    assert more.returncode == 0 and "step 8 t=" in more.stderr, more.stderr
+    (tmp_path / "empty").mkdir()
+    for args, said in ((["run", "-o", "x"], "fsi run: give a case file (fsi run CASE.toml -o DIR), or --resume DIR"),
+                       (["run", "--resume", "empty"], "--resume empty: no case.toml there (not a run's folder?)")):
+        out = fsi_cli(*args, cwd=tmp_path)
+        assert out.returncode == 2 and out.stderr.startswith(f"fsi: error: {said}"), out.stderr
+    assert not (tmp_path / "x").exists()
 
 
 def test_bad_case_fails_before_running(tmp_path):
