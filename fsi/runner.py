@@ -545,7 +545,14 @@ class Run:
                 _clear_outputs(self.out)
             self._start(X0)
         if self.rank == 0:  # the folder is this run's from here on
-            (self.out / "case.toml").write_text(cfg.dumps(self.case, record=True))
+            record = cfg.dumps(self.case, record=True)
+            given = [k for k, v in (("material", self.material), ("initial", self._caller_initial)) if v is not None]
+            if given:  # not in the file: its header's command alone would run another case
+                head, rest = record.split("\n", 1)
+                names = " and ".join(f"{k}=..." for k in given)
+                record = (f"{head}\n# (with run_case(case, DIR, {names}, resume=True): this run's {' and '.join(given)} "
+                          f"came from Python and {'are' if len(given) > 1 else 'is'} not in this file)\n{rest}")
+            (self.out / "case.toml").write_text(record)
 
     # -- state -------------------------------------------------------------------------
     def _start(self, X0):

@@ -174,6 +174,16 @@ def test_a_users_material_runs_coupled(tmp_path):
     mine = Material(psi=builtin.psi, name="mine", modulus=builtin.mu)
     run_case(case, tmp_path / "builtin")
     run_case(case, tmp_path / "mine", material=mine)
+    # Its record says the material is not in it, and how to resume (its header's command alone
+    # would run the case's solid.material), and still loads as the case.
+    from fsi import config as cfg
+
+    lines = (tmp_path / "mine" / "case.toml").read_text().splitlines()
+    assert lines[0] == cfg.RECORD_HEADER and lines[1] == (
+        "# (with run_case(case, DIR, material=..., resume=True): this run's material came from Python and is not "
+        "in this file)"), lines[:2]
+    assert cfg.load_case(tmp_path / "mine" / "case.toml") == case
+    assert "came from Python" not in (tmp_path / "builtin" / "case.toml").read_text()
     a, b = (read_series(tmp_path / d / "series.csv") for d in ("builtin", "mine"))
     assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
     with pytest.raises(FsiError, match=r'another case \(solid\.material: "Material\(mine\)" then, "neo-hookean" now\)'):
@@ -367,6 +377,8 @@ def test_a_users_initial_state_runs_coupled(tmp_path):
 
     seed = dataclasses.replace(case, solid=dataclasses.replace(case.solid, initial="seed"))
     run_case(seed, tmp_path / "api", initial=squeeze)
+    assert "# (with run_case(case, DIR, initial=..., resume=True): this run's initial came from Python" in (
+        tmp_path / "api" / "case.toml").read_text()
     a, b, c = (read_series(tmp_path / d / "series.csv") for d in ("builtin", "mine", "api"))
     assert all(np.array_equal(a[k], b[k], equal_nan=True) and np.array_equal(a[k], c[k], equal_nan=True) for k in a)
     with pytest.raises(FsiError, match=r"another case \(solid.initial: \"function\(squeeze\)\" then, \"seed\" now\)"):
