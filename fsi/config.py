@@ -81,8 +81,10 @@ def params_problem(params, builtin=None, given=()):
     takes = required + optional
     unknown = sorted(set(params) - set(takes))
     if unknown:
+        close = [m for k in unknown for m in difflib.get_close_matches(k, takes, n=1)]
+        hint = f"; did you mean {', '.join(repr(m) for m in close)}?" if close else ""
         return (f"{builtin!r} takes {', '.join(takes)} there (besides solid.E and solid.nu), not {', '.join(unknown)}"
-                if takes else
+                f"{hint}" if takes else
                 f"{builtin!r} takes solid.E and solid.nu alone (solid.params are for "
                 f"{', '.join(m for m in MATERIALS if any(MATERIALS[m]))} or your own material, "
                 f'solid.material = "file.py:name")')

@@ -179,6 +179,9 @@ def test_a_builtins_params_round_trip():
         cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": {"k2": 3}}})
     with pytest.raises(ConfigError, match=r"\(besides solid.E and solid.nu\), not kappa$"):
         cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": params | {"kappa": 1}}})
+    fibers = {k: v for k, v in params.items() if k != "fibres"} | {"fibers": [[1, 0]]}  # a misspelling: named
+    with pytest.raises(ConfigError, match=r"\(besides solid.E and solid.nu\), not fibers; did you mean 'fibres'\?$"):
+        cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": fibers}})
     with pytest.raises(ConfigError, match=r"is invalid: E and nu are solid.E and solid.nu"):
         cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": params | {"E": 1}}})
     with pytest.raises(ConfigError, match=r"solid.material = 'mooney-rivlin': material parameter c01_fraction = 1.5"):
