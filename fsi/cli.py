@@ -279,12 +279,13 @@ def cmd_plot(args):
     if not d.is_dir():
         what = "not a folder" if d.exists() else "no such folder"
         raise FsiError(f"fsi plot {d}: {what} (give the -o folder of an fsi study)")
-    if (d / "series.csv").exists():
-        raise FsiError(f"fsi plot {d}: one run's folder; fsi plot draws a study's (the -o of fsi study, with "
-                       f"its case folders I..V)")
     try:
         kind, names = sweep.read_record(d)
-        if kind == "cases":  # a study of one's own
+        if (d / "series.csv").exists():  # one run's folder: its E/E0 and area drift
+            name = tomllib.loads((d / "case.toml").read_text()).get("name", d.name) if (d / "case.toml").exists() \
+                else d.name
+            print(f"figure: {plotting.draw_cases_study(d, ['.'], [name])[0]}")
+        elif kind == "cases":  # a study of one's own
             path, missing = plotting.draw_cases_study(d, names)
             print(f"figure: {path}" + (f" (no output yet: {', '.join(missing)})" if missing else ""))
         elif kind == "compare-schemes" or (kind is None and any((d / scheme).is_dir() for scheme in SCHEMES)):
@@ -358,7 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--set", **override)
     s.set_defaults(func=cmd_study)
 
-    pl = sub.add_parser("plot", help="redraw a study's figures from its saved output")
+    pl = sub.add_parser("plot", help="redraw a study's figures from its saved output (or draw one run's "
+                                     "E/E0 and area drift)")
     pl.add_argument("directory")
     pl.set_defaults(func=cmd_plot)
 

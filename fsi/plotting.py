@@ -195,9 +195,11 @@ def draw_compare_schemes(outdir):
     plt.close(fig)
 
 
-def draw_cases_study(outdir, names) -> tuple[Path, list[str]]:
+def draw_cases_study(outdir, names, labels=None) -> tuple[Path, list[str]]:
     """fig_energy_ratio.png in ``outdir`` for a study of one's own (fsi.studies.sweep): E(t)/E(0)
-    of each case, and below it each case's area drift; returns it and the cases with no output."""
+    of each case, and below it each case's area drift; returns it and the cases with no output.
+    ``names`` are folders under ``outdir`` ("." for one run's own), ``labels`` their legend's."""
+    labels = dict(zip(names, labels or names))
     out = Path(outdir)
     present = [n for n in names if (out / n / "series.csv").exists()]
     if not present:
@@ -206,8 +208,8 @@ def draw_cases_study(outdir, names) -> tuple[Path, list[str]]:
                                       gridspec_kw={"height_ratios": [1.6, 1], "hspace": 0.12})
     for name in present:
         d = read_series(out / name / "series.csv")
-        top.plot(d["t"] * 1e3, d["energy_ratio"], label=name)
-        bottom.plot(d["t"] * 1e3, d["area_drift"] * 100, label=name)
+        top.plot(d["t"] * 1e3, d["energy_ratio"], label=labels[name])
+        bottom.plot(d["t"] * 1e3, d["area_drift"] * 100, label=labels[name])
     top.set_ylabel("strain energy ratio E(t)/E(0)")
     bottom.set_ylabel("area drift (A(t) - A(0)) / A(0)  (%)")
     bottom.set_xlabel("t (ms)")
@@ -217,7 +219,8 @@ def draw_cases_study(outdir, names) -> tuple[Path, list[str]]:
     bottom.ticklabel_format(axis="y", style="plain", useOffset=False)
     top.legend(fontsize=8)
     missing = [n for n in names if n not in present]
-    title = f"{len(present)} cases" if not missing else f"{len(present)} of {len(names)} cases"
+    title = (f"{len(present)} of {len(names)} cases" if missing else f"{len(present)} cases" if len(present) > 1
+             else f"case {labels[present[0]]}")
     top.set_title(f"{title}, {out.name}", fontsize=11)
     path = out / "fig_energy_ratio.png"
     fig.savefig(path, dpi=120, bbox_inches="tight")

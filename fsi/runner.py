@@ -448,6 +448,10 @@ class Run:
         flag = "--resume" if resume else "-o"
 
         def folder():  # held until execute ends (fsi.io.unlock_folder)
+            if (Path(outdir) / "study.toml").exists():
+                raise FsiError(f"{flag} {outdir}: a study's folder (its study.toml): a run there would mix its "
+                               f"output with the study's, and fsi plot could draw neither; give the run a folder "
+                               f"of its own")
             make_folder(outdir, flag, own=lambda name: bool(_OUTPUTS.fullmatch(name)) or name in _RECORDS)
             lock_folder(outdir, flag)
         self._on_rank0(folder)

@@ -537,10 +537,23 @@ def test_plot_reads_a_study_still_writing_and_names_damage(tmp_path):
     assert again.returncode == 0, again.stderr
     (study / "III" / "snapshot_001.npz").write_bytes(b"PK\x03\x04 torn")
     for target, message in ((study, f"{study / 'III' / 'snapshot_001.npz'} cannot be read"),
-                            (study / "I", "one run's folder; fsi plot draws a study's"),
                             (series, "not a folder")):
         bad = fsi_cli("plot", str(target))
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
+    # One run's folder: its own E/E0 and area drift.
+    one = fsi_cli("plot", str(study / "I"))
+    assert one.returncode == 0 and one.stdout == f"figure: {study / 'I' / 'fig_energy_ratio.png'}\n", one.stderr
+    # A run into a study's folder, a study into a run's: refused, nothing written (the two would
+    # mix, and fsi plot could draw neither).
+    before = sorted(p.name for p in study.iterdir()), sorted(p.name for p in (study / "I").iterdir())
+    case = tmp_path / "c.toml"
+    case.write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=1e-5").stdout)
+    for args, said in ((["run", str(case), "-o", str(study)], f"-o {study}: a study's folder (its study.toml)"),
+                       (["study", "collagen", "--quick", "-o", str(study / "I")],
+                        f"-o {study / 'I'}: one run's folder (its series.csv)")):
+        bad = fsi_cli(*args)
+        assert bad.returncode == 2 and f"fsi: error: {said}" in bad.stderr, bad.stderr
+    assert (sorted(p.name for p in study.iterdir()), sorted(p.name for p in (study / "I").iterdir())) == before
 
 
 def test_a_folder_that_cannot_be_written_is_said_before_the_set_up(tmp_path):

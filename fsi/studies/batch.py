@@ -18,7 +18,7 @@ from pathlib import Path
 
 from fsi import config as cfg
 from fsi import petsc_options
-from fsi.errors import EXIT_STATUS, ConfigError, Interrupted, note_signals
+from fsi.errors import EXIT_STATUS, ConfigError, FsiError, Interrupted, note_signals
 from fsi.io import lock_folder, make_folder, unlock_folder
 
 
@@ -77,6 +77,9 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     if twice:  # one folder for two cases running side by side: each would overwrite the other
         raise ConfigError(f"name: the cases of a study need distinct names, got {twice} more than once "
                           f"(a --set name=... renames every case)")
+    if any((Path(outdir) / f).exists() for f in ("series.csv", "checkpoint.npz")):
+        raise FsiError(f"-o {outdir}: one run's folder (its series.csv): a study there would mix its output with "
+                       f"the run's, and fsi plot could draw neither; give the study a folder of its own")
     if resume:
         _same_cases(Path(outdir), folders)
     out = make_folder(outdir)  # once the cases are known to fit in it
