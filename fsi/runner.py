@@ -544,8 +544,9 @@ class Run:
         else:
             if self.rank == 0:  # the set-up has succeeded: an earlier run's output goes
                 if (self.out / "series.csv").exists():
-                    log.info("%s: %s held an earlier run's output: replaced (--resume %s would have continued it)",
-                             case.name, self.out, self.out)
+                    done = (self.out / "summary.toml").exists()
+                    log.info("%s: %s held an earlier run's output: replaced (%s--resume %s would have %s it)", case.name,
+                             self.out, "it had finished; " if done else "", self.out, "kept" if done else "continued")
                 _clear_outputs(self.out)
             self._start(X0)
         if self.rank == 0:  # the folder is this run's from here on

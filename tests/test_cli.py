@@ -383,6 +383,10 @@ def test_a_study_resumes(tmp_path):
     assert {p: p.read_bytes() for p in (tmp_path / "cut").rglob("*") if p.is_file()} == files
     again = fsi_cli(*study, "solid.E=1e7,4e7", "-o", "cut", cwd=tmp_path)  # no --resume: every case afresh
     assert again.returncode == 0 and "done before" not in again.stdout and again.stdout.count(" done\n") == 2, again.stdout
+    # ... and says so on the console, for each finished case it replaces.
+    assert f"case a-E=1e7: the earlier output in {Path('cut') / 'a-E=1e7'} is replaced (--resume would have kept it)" \
+        in again.stdout, again.stdout
+    assert all(line.strip() for line in again.stdout.splitlines()), again.stdout  # no blank progress lines
     assert "resumed" not in (tmp_path / "cut" / "a-E=1e7" / "run.log").read_text()
 
 
@@ -618,7 +622,10 @@ def test_a_second_run_into_a_folder_in_use_is_refused(tmp_path):
         os.kill(first.pid, signal.SIGTERM)
         first.wait(timeout=120)
     after = fsi_cli("run", "c.toml", "-o", "out", "--set", "time.max_steps=2", cwd=tmp_path)
-    assert after.returncode == 0 and "held an earlier run's output: replaced" in after.stderr, after.stderr
+    assert after.returncode == 0 and "held an earlier run's output: replaced (--resume out would have continued it)" \
+        in after.stderr, after.stderr
+    last = fsi_cli("run", "c.toml", "-o", "out", "--set", "time.max_steps=2", cwd=tmp_path)  # over a finished run
+    assert "replaced (it had finished; --resume out would have kept it)" in last.stderr, last.stderr
 
 
 def test_a_users_material_takes_its_parameters_from_the_case(tmp_path):

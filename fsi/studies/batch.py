@@ -187,6 +187,9 @@ def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resum
                 echo(f"case {name} done before: kept")
                 continue
             again = resume and (d / "checkpoint.npz").exists()
+            if not resume and (d / "series.csv").exists():  # said here: the case's own note is in its run.log
+                echo(f"case {name}: the earlier output in {d} is replaced (--resume would have "
+                     f"{'kept' if (d / 'summary.toml').exists() else 'continued'} it)")
             record.write_text(text)
             (d / "summary.toml").unlink(missing_ok=True)  # an earlier study's: not this run's result
             logf = open(d / "run.log", "a" if again else "w")
@@ -213,7 +216,9 @@ def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resum
         if running and time.monotonic() - last_echo > 10 * poll:
             last_echo = time.monotonic()
             for name in running:
-                echo(f"  {_last_line(out / name / 'run.log')}")
+                line = _last_line(out / name / "run.log")
+                if line:  # nothing yet while the case sets up
+                    echo(f"  {line}")
         time.sleep(min(poll, 0.2) if stop else poll if running else 0)
     return stopped
 
