@@ -607,8 +607,13 @@ class Run:
         else:  # an older fsi's checkpoint records none, but its steps took one all through
             k = int(st["step"])
             then_dt = float(st["t"]) / k if k else self.dt
-            if math.isclose(then_dt, self.dt, rel_tol=1e-9):
-                then_dt = self.dt
+            # t / k is that dt to an ulp or so: the dt itself is this run's, or the one the folder's
+            # record (not yet rewritten) gives, whichever it is close to (the record's is kept
+            # where a run at its end keeps its steps' dt, so a later resume stays bitwise).
+            for dt in (self.dt, self._recorded_dt()):
+                if dt is not None and math.isclose(then_dt, dt, rel_tol=1e-9):
+                    then_dt = dt
+                    break
         # The requests not taken yet (a checkpoint of an older fsi: those after the last midpoint).
         self.snapped_until = float(st.get("snapped_until", s.t - 0.5 * then_dt))
         self.wall_before = float(st.get("wall_seconds", 0.0))  # older checkpoints: this part only
@@ -629,6 +634,14 @@ class Run:
             log.info("%s: nothing to run: the checkpoint is at or past the end asked for (time.t_end = %.6e s, "
                      "time.max_steps = %d: step %d)", self.case.name, self.case.time.t_end,
                      self.case.time.max_steps, self.n_steps)
+
+    def _recorded_dt(self):
+        """The dt of the case the folder's record (DIR/case.toml, as the checkpoint's run wrote it)
+        gives on this machine, or None if it cannot be read."""
+        try:
+            return time_step(cfg.load_case(self.out / "case.toml"), self._dt_material)
+        except (FsiError, OSError):
+            return None
 
     def _on_rank0(self, check):
         """Run ``check`` (a file check that raises FsiError) on rank 0, the one that writes, and

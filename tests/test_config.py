@@ -188,6 +188,17 @@ def test_a_builtins_params_round_trip():
         cfg.case_from_dict({"solid": {"material": "mooney-rivlin", "params": {"c01_fraction": 1.5}}})
 
 
+def test_a_users_own_params_are_checked_as_the_builtins(tmp_path):
+    """solid.params for a material of one's own: nu (or E) among them is refused as for a
+    built-in (solid.nu sets the auto dt too), and a list mixing numbers and lists is named."""
+    (tmp_path / "m.py").write_text("from fsi.solid import NeoHookean\n\nclass M(NeoHookean):\n    pass\n\n\n"
+                                   "def psi(F, a=None):\n    pass\n")
+    with pytest.raises(ConfigError, match="E and nu are solid.E and solid.nu"):
+        cfg.case_from_dict({"solid": {"material": f"{tmp_path}/m.py:M", "params": {"nu": 0.4}}})
+    with pytest.raises(ConfigError, match=r"solid\.params\.a = "):
+        cfg.case_from_dict({"solid": {"material": f"{tmp_path}/m.py:psi", "params": {"a": [[1.0, 0.0], 0.5]}}})
+
+
 def test_a_users_files_are_checked(tmp_path):
     """solid.material and solid.initial take 'file.py:name' for a user's own; the file must exist,
     the name be an identifier; anything else names the built-ins."""

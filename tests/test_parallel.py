@@ -131,6 +131,11 @@ def test_study_and_plot_refuse_mpirun_and_case_prints_once(tmp_path):
     p = subprocess.run(base[:2] + ["1"] + base[3:] + ["study", "collagen", "--quick", "-o", str(tmp_path / "st")],
                        env=MPI_ENV, capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "fsi study runs as one process, not under mpirun (1 ranks)" in p.stderr, p.stderr
+    # fsi plot starts no processes: under mpirun -n 1 it is one process and draws (here: says
+    # the empty folder has nothing to draw).
+    p = subprocess.run(base[:2] + ["1"] + base[3:] + ["plot", str(tmp_path)], env=MPI_ENV, capture_output=True,
+                       text=True, timeout=120)
+    assert "runs as one process" not in p.stderr and "fsi: error: no case output (I..V/series.csv)" in p.stderr, p.stderr
 
 
 def test_warnings_are_said_once_on_two_ranks(tmp_path):

@@ -1079,6 +1079,113 @@ def test_an_explicit_dt_above_the_stability_estimate_is_said(tmp_path, caplog):
     assert "stability estimate" not in caplog.text
 
 
+def _edit_checkpoint(out, **changes):
+    """Rewrite DIR's checkpoint with ``changes`` (None: the entry removed), as another fsi or a
+    damaged file would have it."""
+    with np.load(out / checkpoint.NAME) as z:
+        d = {k: z[k] for k in z.files}
+    for k, v in changes.items():
+        if v is None:
+            d.pop(k, None)
+        else:
+            d[k] = np.asarray(v)
+    np.savez(out / checkpoint.NAME, **d)
+
+
+def _ulp_off_steps(dt):
+    """A step count k whose sum of k steps of dt, divided by k, is not dt (an older checkpoint's
+    inferred dt is then an ulp off)."""
+    for k in range(3, 60):
+        t = 0.0
+        for _ in range(k):
+            t += dt
+        if t / k != dt:
+            return k
+    raise AssertionError("t / k == dt for every k")
+
+
+def test_resumes_keep_the_dt_the_steps_took(tmp_path):
+    """The dt a checkpoint records is the run's from then on: one an ulp from this machine's
+    auto dt is kept (the resume bitwise); a resume capped at its end with another dt keeps the
+    checkpoint's; time.safety may change; a non-finite dt is refused."""
+    out = tmp_path / "a"
+    first = run_case(membrane_case("time.max_steps=3", "time.t_end=1.0"), out)["dt"]
+    bumped = float(np.nextafter(first, 1.0))
+    _edit_checkpoint(out, dt=bumped)
+    assert run_case(cfg.load_case(out / "case.toml", ["time.max_steps=6"]), out, resume=True)["dt"] == bumped
+    out = tmp_path / "b"
+    run_case(membrane_case("time.max_steps=3", "time.t_end=1.0"), out)
+    done = run_case(cfg.load_case(out / "case.toml", [f"time.dt={first / 2!r}"]), out, resume=True)
+    assert done["steps"] == 3 and done["dt"] == first
+    more = run_case(cfg.load_case(out / "case.toml", ["time.safety=0.3", "time.max_steps=6"]), out, resume=True)
+    assert more["steps"] == 6
+    _edit_checkpoint(out, dt=np.nan)
+    with pytest.raises(FsiError, match="dt is not finite"):
+        run_case(cfg.load_case(out / "case.toml", ["time.max_steps=8"]), out, resume=True)
+
+
+def test_an_older_checkpoint_knows_its_dt_exactly(tmp_path):
+    """An older fsi's checkpoint records no dt: t / k is it to an ulp, and the resume takes the
+    dt itself (this run's or the record's), not t / k: resumed with the same dt, it counts from
+    step 0; resumed at its end with another dt, it keeps the exact one, so a later resume is
+    still bitwise the uninterrupted run (it had recorded t / k, and the next resume snapped to it)."""
+    dt = 0.6 * stable_dt(membrane_case())
+    k = _ulp_off_steps(dt)
+    ref = tmp_path / "ref"
+    run_case(membrane_case(f"time.max_steps={k + 1}", "time.t_end=1.0"), ref)
+    for name in ("same", "other"):
+        out = tmp_path / name
+        assert run_case(membrane_case(f"time.max_steps={k}", "time.t_end=1.0"), out)["dt"] == dt
+        _edit_checkpoint(out, dt=None, dt_since_step=None, dt_since_t=None)
+        if name == "same":
+            run_case(cfg.load_case(out / "case.toml", [f"time.max_steps={k + 1}"]), out, resume=True)
+            with np.load(out / checkpoint.NAME) as z:
+                assert int(z["dt_since_step"]) == 0 and float(z["dt_since_t"]) == 0.0 and float(z["dt"]) == dt
+        else:
+            done = run_case(cfg.load_case(out / "case.toml", [f"time.dt={dt / 2!r}"]), out, resume=True)
+            assert done["dt"] == dt and cfg.load_case(out / "case.toml").time.dt == dt
+            run_case(cfg.load_case(out / "case.toml", [f"time.max_steps={k + 1}", 'time.dt="auto"']), out,
+                     resume=True)
+        assert_series_equal(out / "series.csv", ref / "series.csv", rtol=0)
+
+
+def test_the_auto_dt_counts_the_fibres_of_the_material_run(tmp_path):
+    """The auto dt adds the fibres' modulus of the material the run uses: the case's (in 3D, out
+    of plane too: (16/9) k1 for one family), or the caller's instead of the case's; a Run given
+    an HGO material from Python steps at its dt, and its guard's smaller dt counts it too."""
+    from fsi.runner import time_step
+    from fsi.solid import HolzapfelGasserOgden, NeoHookean
+
+    E, nu, k1 = 2.138e7, 0.27, 5e8
+
+    def ball(material="neo-hookean", params=None):
+        return cfg.case_from_dict({"fluid": {"n": 16, "dim": 3}, "solid": {
+            "shape": "ball", "centre": [0.5, 0.5, 0.5], "E": E, "nu": nu, "material": material,
+            "params": params or {}}, "time": {"t_end": 2e-5}})
+
+    hgo = ball("holzapfel-gasser-ogden", {"k1": k1, "k2": 1.0, "fibres": [[0.0, 0.0, 1.0]]})
+    assert time_step(hgo) == pytest.approx(time_step(ball()) * (E / (E + 16 / 9 * k1)) ** 0.5, rel=1e-3)
+    assert time_step(hgo, NeoHookean(E=E, nu=nu)) == time_step(ball())  # the caller's wins
+    made = HolzapfelGasserOgden(E=E, nu=nu, k1=k1, k2=1.0, fibres=[[1.0, 0.0]])
+    case = collagen_case("time.t_end=1e-4")
+    with Run(case, tmp_path / "a", material=made) as run:
+        assert run.dt == time_step(case, made) < 0.5 * time_step(case)
+    explicit = collagen_case("time.t_end=1e-4", f"time.dt={time_step(case)!r}")
+    with Run(explicit, tmp_path / "b", material=made) as run:
+        assert run._smaller_dt(1) == pytest.approx(0.6 * stable_dt(explicit, made))
+
+
+def test_a_checkpoint_of_two_ranks_is_refused_serially(tmp_path):
+    """A checkpoint written by 2 ranks (one structure state each) resumes on 2 ranks only."""
+    out = tmp_path / "out"
+    run_case(membrane_case("time.max_steps=3", "time.t_end=1.0"), out)
+    with np.load(out / checkpoint.NAME) as z:
+        s0 = z["structure_0"]
+    _edit_checkpoint(out, ranks=2, structure_1=s0[:0])
+    with pytest.raises(FsiError, match=r"written by 2 MPI rank\(s\)"):
+        run_case(cfg.load_case(out / "case.toml", ["time.max_steps=6"]), out, resume=True)
+
+
 def test_an_older_checkpoint_resumes_with_another_dt(tmp_path):
     """A checkpoint of an older fsi records no dt, but its steps took one: t / step. A resume
     with another dt counts its steps from the checkpoint's, as with a newer checkpoint (it took

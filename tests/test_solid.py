@@ -855,6 +855,13 @@ def test_a_builtins_params_come_from_the_case():
         with pytest.raises(ConfigError, match=r"^solid.params = \{.*\}: solid.material = 'holzapfel-gasser-ogden': .*"
                                               + match):  # with the case, before a run
             cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": hgo | bad}})
+    with pytest.raises(ConfigError, match="fibres must be nonzero"):  # no fibre at all: not an HGO material
+        HolzapfelGasserOgden(mu=1e6, kappa=3e6, k1=1e7, k2=2.0, fibres=np.zeros((0, 3)))
+    # A built-in's required parameters given as keywords of make_material, not in own= (solid.params).
+    from fsi.solid.materials import make_material
+
+    made = make_material("holzapfel-gasser-ogden", E=2.138e7, nu=0.27, k1=5e6, k2=3.0, fibres=[[1.0, 0.0]])
+    assert isinstance(made, HolzapfelGasserOgden) and (made.k1, made.k2) == (5e6, 3.0)
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -874,7 +881,8 @@ def test_mesh_parameters_are_numbers(kwargs, match):
 
 @pytest.mark.parametrize("fibres, tension_only, dispersion", [
     ([[1, 0]], True, 0.0), ([[1, 0]], True, 0.2), ([[1, 0], [1, 0]], True, 0.0), ([[1, 0.2], [1, -0.2]], True, 0.0),
-    ([[1, 1], [1, -1]], True, 0.1), ([[1, 1], [1, -1]], False, 0.0), ([[1, 2, 2]], True, 0.0)])
+    ([[1, 1], [1, -1]], True, 0.1), ([[1, 1], [1, -1]], False, 0.0), ([[1, 2, 2]], True, 0.0),
+    ([[1, -1]], True, 0.0)])  # one family, not symmetric about x: its stiffest direction in (pi/2, pi)
 def test_fibre_modulus_is_the_energys_stiffest_direction(fibres, tension_only, dispersion):
     """HolzapfelGasserOgden.fibre_modulus (the auto dt's fibre term) is the largest second
     derivative of the fibres' energy along a uniaxial strain (either sign) over directions n,
