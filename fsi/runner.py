@@ -610,7 +610,8 @@ class Run:
             # t / k is that dt to an ulp or so: the dt itself is this run's, or the one the folder's
             # record (not yet rewritten) gives, whichever it is close to (the record's is kept
             # where a run at its end keeps its steps' dt, so a later resume stays bitwise).
-            for dt in (self.dt, self._recorded_dt()):
+            recorded = self._recorded_case()
+            for dt in (self.dt, None if recorded is None else time_step(recorded, self._dt_material)):
                 if dt is not None and math.isclose(then_dt, dt, rel_tol=1e-9):
                     then_dt = dt
                     break
@@ -618,6 +619,12 @@ class Run:
         self.snapped_until = float(st.get("snapped_until", s.t - 0.5 * then_dt))
         self.wall_before = float(st.get("wall_seconds", 0.0))  # older checkpoints: this part only
         self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > self.snapped_until)
+        recorded = self._recorded_case()
+        missed = [t for t in self.case.output.snapshot_times if t <= self.snapped_until
+                  and (recorded is None or t not in recorded.output.snapshot_times)]
+        if missed and self.rank == 0:  # asked for now, but their time has passed
+            log.warning("%s: output.snapshot_times %s are before the checkpoint (t = %.6e s): not taken by this "
+                        "resume (a run afresh takes them)", self.case.name, missed, s.t)
         log.info("%s: resumed at step %d, t = %.6e s", self.case.name, s.step_index, s.t)
         since = (int(st.get("dt_since_step", 0)), float(st.get("dt_since_t", 0.0)))  # older checkpoints: 0
         if then_dt != self.dt:
@@ -635,11 +642,11 @@ class Run:
                      "time.max_steps = %d: step %d)", self.case.name, self.case.time.t_end,
                      self.case.time.max_steps, self.n_steps)
 
-    def _recorded_dt(self):
-        """The dt of the case the folder's record (DIR/case.toml, as the checkpoint's run wrote it)
-        gives on this machine, or None if it cannot be read."""
+    def _recorded_case(self):
+        """The case of the folder's record (DIR/case.toml, as the checkpoint's run wrote it: a
+        resume rewrites it after its set-up), or None if it cannot be read."""
         try:
-            return time_step(cfg.load_case(self.out / "case.toml"), self._dt_material)
+            return cfg.load_case(self.out / "case.toml")
         except (FsiError, OSError):
             return None
 

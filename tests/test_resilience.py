@@ -1175,6 +1175,20 @@ def test_the_auto_dt_counts_the_fibres_of_the_material_run(tmp_path):
         assert run._smaller_dt(1) == pytest.approx(0.6 * stable_dt(explicit, made))
 
 
+def test_a_resume_says_which_new_snapshot_times_it_cannot_take(tmp_path, caplog):
+    """Snapshot times added on a resume that fall before its checkpoint are named (they were
+    skipped without a word); those after it are taken."""
+    import logging
+
+    out = tmp_path / "out"
+    run_case(membrane_case("time.t_end=0.03", "output.snapshot_times=[0.0, 0.02]"), out)
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        run_case(membrane_case("time.t_end=0.05", "output.snapshot_times=[0.0, 0.01, 0.02, 0.04]"), out, resume=True)
+    said = [r.message for r in caplog.records if "before the checkpoint" in r.message]
+    assert len(said) == 1 and "output.snapshot_times [0.01] are before the checkpoint (t = " in said[0], caplog.text
+    assert len(list(out.glob("snapshot_*.npz"))) == 3  # 0, 0.02 and 0.04
+
+
 def test_a_checkpoint_of_two_ranks_is_refused_serially(tmp_path):
     """A checkpoint written by 2 ranks (one structure state each) resumes on 2 ranks only."""
     out = tmp_path / "out"
