@@ -82,8 +82,10 @@ def _colour_bars(fig, tpc, cs, caxes=(None, None), **where):
     if tpc is not None:
         cb = fig.colorbar(tpc, cax=caxes[0], extend="max", **where)
         cb.set_label("solid: von Mises stress (MPa)", fontsize=8)
+        cb.ax.tick_params(labelsize=8)
     cb = fig.colorbar(cs, cax=caxes[1], **where)
     cb.set_label("fluid: speed (cm/s)", fontsize=8)
+    cb.ax.tick_params(labelsize=8)
 
 
 def draw_collagen_study(outdir) -> list[Path]:
@@ -133,12 +135,14 @@ def draw_collagen_study(outdir) -> list[Path]:
     snaps = load_snapshots(out / "III")
     if snaps:
         k = len(snaps)
-        fig, axes = plt.subplots(1, k, figsize=(2.8 * k + 1, 3.2), squeeze=False)
+        # Constrained layout sizes the colour bars' room by their labels: beside a single panel,
+        # with a fixed pad, the two bars' labels overlapped.
+        fig, axes = plt.subplots(1, k, figsize=(2.8 * k + 1.8, 3.4), squeeze=False, layout="constrained")
         vmax, smax = _scale(snaps, "von_mises", DYN_PER_MPA), _scale(snaps, "speed", q=100)
         length = _box_length(out / "III")
         for axi, snap in zip(axes[0], snaps):
             tpc, cs = draw_state(axi, snap, length, vmax_stress=vmax, vmax_speed=smax, zoom=zoom)
-        _colour_bars(fig, tpc, cs, ax=axes[0].tolist(), shrink=0.9, pad=0.02)
+        _colour_bars(fig, tpc, cs, ax=axes[0].tolist(), shrink=0.9)
         fig.suptitle("Case III (0.50 M NaCl): solid stress and fluid speed contours (seed Fig. 1)", fontsize=10)
         fig.savefig(out / "fig1_snapshots.png", dpi=120, bbox_inches="tight")
         plt.close(fig)
