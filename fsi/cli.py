@@ -102,7 +102,9 @@ def cmd_run(args):
         if _rank() == 0:
             print(f"fsi: {e}", file=sys.stderr)
         return e.status
-    logging.getLogger("fsi").info("summary: %s", summary)
+    from fsi.studies.batch import summary_table
+
+    logging.getLogger("fsi").info("summary:\n%s", summary_table([summary]))  # the study's table, one row
     return 0
 
 

@@ -229,6 +229,9 @@ def _warn_odd_choices(case: cfg.Case) -> None:
     if fl.threads > cores:
         log.warning("%s: fluid.threads = %d is more than the %d cores this process may use: FFTW's threads "
                     "share them, which is slower, not faster", case.name, fl.threads, cores)
+    if fl.density > 30:  # denser than any liquid: SI units, most likely
+        log.warning("%s: fluid.density = %g g/cm^3: fsi's units are CGS (water is 0.997 g/cm^3; %g looks like "
+                    "kg/m^3)", case.name, fl.density, fl.density)
     width = KERNELS[case.ib.kernel].width * fl.h
     if so.kind == "fe" and so.shape != "mesh" and 2 * so.radius < width:
         log.warning("%s: the solid's diameter 2 solid.radius = %g cm is below the kernel's width (%d h = %g cm): "
@@ -367,6 +370,9 @@ def neighbour_pairs(X: np.ndarray) -> np.ndarray:
     return np.unique(np.sort(pairs, axis=1), axis=0)
 
 
+LONG_RUN_STEPS = 200_000  # more steps than this are warned about (the default study takes about 1000)
+
+
 class _Progress:
     """Progress on a cadence of wall time: a bar on a TTY, log lines otherwise (rank 0 only)."""
 
@@ -384,7 +390,7 @@ class _Progress:
         done = (t - t0) / (self.t_end - t0) if self.t_end > t0 else 1.0
         # The run's last line (force) says 0: its t, a sum of steps, may fall an ulp short of t_end.
         eta = 0.0 if force else max(0.0, (now - self.start) * (1 - done) / done) if done > 0 else math.nan
-        text = f"{self.name}: step {step} t={t * 1e3:.4f} ms E/E0={ratio:.4f} ETA {eta:.0f} s"
+        text = f"{self.name}: step {step} t={t * 1e3:.5g} ms E/E0={ratio:.4f} ETA {eta:.0f} s"  # g: µs runs too
         if self.tty:
             sys.stderr.write(f"\r[{'#' * int(30 * frac):<30}] {text}   " + ("\n" if force else ""))
             sys.stderr.flush()
@@ -436,6 +442,10 @@ class Run:
         if self.rank == 0:
             _warn_odd_choices(case)
         self._count_steps(0, 0.0)
+        if self.n_steps > LONG_RUN_STEPS and self.rank == 0 and not resume:
+            log.warning("%s: %d steps to time.t_end = %g s at time.dt = %.3e s: a long run (time.t_end is in "
+                        "seconds: 1 ms is 1e-3; time.max_steps caps it)", case.name, self.n_steps,
+                        case.time.t_end, self.dt)
         late = [t for t in case.output.snapshot_times if t > case.time.t_end]
         if late and self.rank == 0:  # kept for a resume to a later end, not taken by this run
             log.warning("%s: output.snapshot_times %s are after time.t_end = %g s: not taken by this run",

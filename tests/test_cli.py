@@ -1,4 +1,5 @@
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -364,7 +365,7 @@ def test_a_study_resumes(tmp_path):
         a, b = (read_series(tmp_path / d / name / "series.csv") for d in ("whole", "cut"))
         assert all(np.array_equal(a[k], b[k]) for k in a), name
         log = (tmp_path / "cut" / name / "run.log").read_text()  # the first part's log kept, the resume's after it
-        assert "'steps': 2," in log.split("resumed at step 2")[0], log
+        assert re.search(rf"^{name}\s+32\s+\S+\s+2\s", log.split("resumed at step 2")[0], re.M), log  # 2 steps
     more = fsi_cli(*study, "solid.E=1e7,4e7,2e7", "-o", "cut", "--set", "time.max_steps=0", "--resume", cwd=tmp_path)
     assert more.returncode == 0, more.stderr
     assert "case a-E=1e7 done before: kept" in more.stdout and "case a-E=4e7 done before: kept" in more.stdout

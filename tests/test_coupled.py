@@ -346,6 +346,21 @@ def test_odd_choices_are_warned_about(tmp_path, caplog):
     assert any(f"fluid.threads = {cores + 1} is more than the {cores} cores" in m for m in said), said
     assert any("diameter 2 solid.radius = 0.12 cm is below the kernel's width (4 h = 0.125 cm)" in m
                for m in said), said
+    assert not [m for m in said if "CGS" in m or "a long run" in m], said
+    # A density in kg/m^3, a t_end in ms taken as seconds: said before the (long) run; capped here.
+    from fsi.runner import Run
+
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        with Run(collagen_case(n=32, t_end=1.0), tmp_path / "long"):
+            pass
+        slow = collagen_case(n=32, t_end=1e-3)  # (at 1000x the density, dt is 30x longer)
+        with Run(cfg.case_from_dict({**cfg.case_to_dict(slow), "fluid": {**cfg.case_to_dict(slow)["fluid"],
+                                                                         "density": 997.0}}), tmp_path / "si"):
+            pass
+    said = [r.message for r in caplog.records]
+    assert any(" steps to time.t_end = 1 s at time.dt = " in m and "a long run" in m for m in said), said
+    assert any("fluid.density = 997 g/cm^3: fsi's units are CGS" in m for m in said), said
 
 
 def test_a_users_initial_state_runs_coupled(tmp_path):
