@@ -26,6 +26,8 @@ SCHEMES = ("collocated", "staggered")
 # (required, optional): the names of its __init__'s keywords (fsi.solid.materials).
 MATERIALS = {"neo-hookean": ((), ()), "saint-venant-kirchhoff": ((), ()), "mooney-rivlin": ((), ("c01_fraction",)),
              "holzapfel-gasser-ogden": (("k1", "k2", "fibres"), ("dispersion", "tension_only"))}
+# A starting point for the required ones, as a case file spells it (the README's collagen fibres).
+PARAMS_EXAMPLE = {"holzapfel-gasser-ogden": "{k1 = 5e6, k2 = 10.0, fibres = [[1, 1], [1, -1]]}"}
 INITIAL_STATES = ("seed", "ellipse", "uniform", "none")
 
 
@@ -90,7 +92,8 @@ def params_problem(params, builtin=None, given=()):
                 f'solid.material = "file.py:name")')
     missing = [k for k in required if k not in params and k not in given]
     if missing:
-        return f"{builtin!r} needs {', '.join(missing)} there (it takes {', '.join(takes)})"
+        example = f"; e.g. params = {PARAMS_EXAMPLE[builtin]}" if builtin in PARAMS_EXAMPLE else ""
+        return f"{builtin!r} needs {', '.join(missing)} there (it takes {', '.join(takes)}){example}"
     return None
 
 

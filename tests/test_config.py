@@ -175,8 +175,14 @@ def test_a_builtins_params_round_trip():
     assert "params = {k1 = 5000000.0, k2 = 3.0, fibres = [[1.0, 1.0], [1.0, -1.0]], tension_only = false}" in text
     assert cfg.case_from_dict(cfg.tomllib.loads(text)) == case
     with pytest.raises(ConfigError, match=r"^solid.params = \{'k2': 3.0\} is invalid: 'holzapfel-gasser-ogden' needs "
-                                          r"k1, fibres there \(it takes k1, k2, fibres, dispersion, tension_only\)$"):
+                                          r"k1, fibres there \(it takes k1, k2, fibres, dispersion, tension_only\); "
+                                          r"e\.g\. params = \{k1 = "):
         cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": {"k2": 3}}})
+    # The example it gives, as a --set spells it, is a valid case.
+    example = cfg.PARAMS_EXAMPLE["holzapfel-gasser-ogden"]
+    case = cfg.case_from_dict(cfg.apply_overrides({}, ["solid.material=holzapfel-gasser-ogden",
+                                                       f"solid.params={example}"]))
+    assert set(case.solid.params) == {"k1", "k2", "fibres"}
     with pytest.raises(ConfigError, match=r"\(besides solid.E and solid.nu\), not kappa$"):
         cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": params | {"kappa": 1}}})
     fibers = {k: v for k, v in params.items() if k != "fibres"} | {"fibers": [[1, 0]]}  # a misspelling: named
