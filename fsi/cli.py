@@ -370,6 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("name", nargs="?", default="default")
     c.add_argument("--set", **override)
     c.set_defaults(func=cmd_case)
+    p.commands = {"run": r, "study": s, "plot": pl, "case": c}  # each one's own usage for its errors
     return p
 
 
@@ -436,14 +437,14 @@ def main(argv=None) -> int:
     solid_options, words = _petsc_options(sys.argv[1:] if argv is None else argv)
     args, extra = parser.parse_known_args(words)
     if extra:
-        parser.error(f"unrecognized arguments: {' '.join(extra)} (PETSc options of the solid "
+        parser.commands.get(args.command, parser).error(f"unrecognized arguments: {' '.join(extra)} (PETSc options of the solid "
                      f"start with -solid_ and take their value as the next word, e.g. -solid_pc_type lu)")
     args.solid_options = solid_options
     if args.command is None:
         parser.print_help()
         return 0
     if getattr(args, "jobs", 1) < 1:
-        parser.error(f"--jobs must be at least 1, got {args.jobs}")
+        parser.commands["study"].error(f"--jobs must be at least 1, got {args.jobs}")
     if not isinstance(sys.stdout, _Console):  # a second main() in one process: wrapped already
         sys.stdout, sys.stderr = _Console(sys.stdout), _Console(sys.stderr)
     _setup_logging()

@@ -16,9 +16,15 @@ def test_version():
     assert out.stdout.strip() == f"fsi {fsi.__version__}"
 
 
-def test_help_lists_usage():
+def test_help_lists_usage(tmp_path):
     out = subprocess.run([sys.executable, "-m", "fsi", "--help"], capture_output=True, text=True, check=True)
     assert "usage: fsi" in out.stdout
+    # A subcommand's own errors come with its own usage line.
+    bad = subprocess.run([sys.executable, "-m", "fsi", "study", "collagen", "-o", str(tmp_path / "x"), "-j", "0"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.startswith("usage: fsi study ") and \
+        "fsi study: error: --jobs must be at least 1, got 0" in bad.stderr, bad.stderr
+    assert not (tmp_path / "x").exists()
 
 
 def fsi_cli(*args, cwd=None, prefix=()):
@@ -101,7 +107,8 @@ def test_solid_petsc_options_pass_through(tmp_path):
             "membrane)") in membrane.stderr
     for extra in (["--bogus"], ["-solid_snes_monitor", "--bogus"], ["-solid_pc_type=lu"]):
         bad = fsi_cli(*base, *extra)
-        assert bad.returncode == 2 and f"unrecognized arguments: {extra[-1]}" in bad.stderr, extra
+        assert bad.returncode == 2 and f"fsi run: error: unrecognized arguments: {extra[-1]}" in bad.stderr, extra
+        assert bad.stderr.startswith("usage: fsi run "), bad.stderr  # the subcommand's usage, not fsi's
 
 
 def test_petsc_options_it_refuses_fail_before_running(tmp_path):
