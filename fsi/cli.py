@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import logging
 import os
+import signal
 import sys
+import threading
 import tomllib
 import warnings
 import zipfile
@@ -26,8 +29,8 @@ def _rank():
 
 
 class _Console:
-    """sys.stdout or sys.stderr, whose writes fail quietly once the console is gone (its reader
-    closed the pipe, a ``| head``; the terminal hung up): the run or study goes on to its end,
+    """sys.stdout or sys.stderr, whose writes fail quietly once the console is gone (EPIPE: its
+    reader closed the pipe, a ``| head``; EIO: the terminal hung up): the run or study goes on to its end,
     its files whole, instead of stopping at its next line of progress. The stream's descriptor
     then points at /dev/null, so the interpreter's last flush succeeds too."""
 
@@ -37,17 +40,19 @@ class _Console:
     def write(self, text):
         try:
             return self._stream.write(text)
-        except OSError:
-            self._gone()
+        except OSError as e:
+            self._gone(e)
             return len(text)
 
     def flush(self):
         try:
             self._stream.flush()
-        except OSError:
-            self._gone()
+        except OSError as e:
+            self._gone(e)
 
-    def _gone(self):
+    def _gone(self, error):
+        if error.errno not in (errno.EPIPE, errno.EIO):  # a full disk, say: a real failure, said
+            raise error
         try:
             null = os.open(os.devnull, os.O_WRONLY)
             os.dup2(null, self._stream.fileno())
@@ -57,6 +62,20 @@ class _Console:
 
     def __getattr__(self, name):
         return getattr(self._stream, name)
+
+
+def _open_closed_streams():
+    """A standard stream closed when fsi started (2>&-) is /dev/null instead: else the first file
+    the run opens takes its descriptor, and PETSc's and MPI's messages, and fsi's, went into it."""
+    for fd, name in ((0, "stdin"), (1, "stdout"), (2, "stderr")):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_RDWR)  # the lowest free descriptor: this one
+            if null != fd:  # pragma: no cover - a lower one was free too (opened above)
+                os.dup2(null, fd)
+                os.close(null)
+            setattr(sys, name, open(fd, "r" if fd == 0 else "w", closefd=False))
 
 
 def _setup_logging():
@@ -433,6 +452,13 @@ def _petsc_options(words):
 
 
 def main(argv=None) -> int:
+    # A console whose reader is gone (| head) stops nothing: SIGPIPE ignored, as Python itself
+    # has it, then EPIPE (_Console); and PETSc, initialised later, told not to put its handler
+    # (which aborted the run without its checkpoint) in its place. Before any PETSc import.
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+    if "-no_signal_handler" not in os.environ.get("PETSC_OPTIONS", ""):
+        os.environ["PETSC_OPTIONS"] = (os.environ.get("PETSC_OPTIONS", "") + " -no_signal_handler").strip()
     parser = build_parser()
     solid_options, words = _petsc_options(sys.argv[1:] if argv is None else argv)
     args, extra = parser.parse_known_args(words)
@@ -445,6 +471,7 @@ def main(argv=None) -> int:
         return 0
     if getattr(args, "jobs", 1) < 1:
         parser.commands["study"].error(f"--jobs must be at least 1, got {args.jobs}")
+    _open_closed_streams()
     if not isinstance(sys.stdout, _Console):  # a second main() in one process: wrapped already
         sys.stdout, sys.stderr = _Console(sys.stdout), _Console(sys.stderr)
     _setup_logging()

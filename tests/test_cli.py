@@ -27,6 +27,24 @@ def test_help_lists_usage(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+def test_console_streams_closed_full_or_gone(tmp_path):
+    """stderr closed when fsi starts (2>&-): a run runs (its descriptor is /dev/null, not the first
+    file the run opens) and an error exits 2; stdout on a full disk is an error (ENOSPC is not a
+    console gone away: only EPIPE and EIO are written on quietly)."""
+    (tmp_path / "c.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=2e-5").stdout)
+
+    def closed(*args):
+        return subprocess.run([sys.executable, "-m", "fsi", *args], cwd=tmp_path, preexec_fn=lambda: os.close(2),
+                              stdout=subprocess.DEVNULL)
+
+    assert closed("run", "c.toml", "-o", "out").returncode == 0 and (tmp_path / "out" / "summary.toml").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "out"]
+    assert closed("case", "VI").returncode == 2
+    with open("/dev/full", "w") as full:
+        assert subprocess.run([sys.executable, "-m", "fsi", "case", "I"], stdout=full,
+                              stderr=subprocess.DEVNULL).returncode != 0
+
+
 def fsi_cli(*args, cwd=None, prefix=()):
     return subprocess.run([*prefix, sys.executable, "-m", "fsi", *args], capture_output=True, text=True, cwd=cwd)
 

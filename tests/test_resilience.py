@@ -223,8 +223,7 @@ def test_a_hang_up_under_nohup_or_a_closed_console_lets_the_run_end(tmp_path, se
         out = tmp_path / name
         p = subprocess.Popen(fsi_command("run", str(path), "-o", str(out)), **kw)
         try:
-            if name == "pipe":
-                assert p.stdout.readline()  # the first line of progress, then the reader is gone
+            if name == "pipe":  # the reader gone before the first line: the set-up's writes fail too
                 p.stdout.close()
             deadline = time.monotonic() + 300
             while not (out / "series.csv").exists() or data_rows(out / "series.csv") < 50:
