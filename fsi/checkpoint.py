@@ -61,8 +61,10 @@ def read(directory, comm) -> tuple[np.ndarray, dict]:
         raise FsiError(f"the checkpoint {path} is not an fsi checkpoint (it has no {', '.join(missing)}); "
                        f"start the case afresh (fsi run -o)")
     if int(data["ranks"]) != comm.size:
-        raise FsiError(f"the checkpoint {path} was written by {int(data['ranks'])} MPI rank(s); "
-                       f"resume it with as many (this run has {comm.size})")
+        n = int(data["ranks"])
+        launch = f"mpirun -n {n} fsi run ..." if n > 1 else "fsi run ... (without mpirun)"
+        raise FsiError(f"the checkpoint {path} was written by {n} MPI rank(s); resume it with as many: {launch} "
+                       f"(this run has {comm.size})")
     mine = data.pop(f"structure_{comm.rank}")
     return mine, {k: v for k, v in data.items() if not k.startswith("structure_")}
 

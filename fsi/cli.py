@@ -110,6 +110,8 @@ def cmd_run(args):
             raise FsiError("fsi run: give a case file (fsi run CASE.toml -o DIR), or --resume DIR to continue "
                            "DIR's run (its DIR/case.toml)")
         args.case = str(Path(args.resume) / "case.toml")
+        if not Path(args.resume).is_dir():
+            raise FsiError(f"--resume {args.resume}: no such folder")
         if not Path(args.case).is_file():
             raise FsiError(f"--resume {args.resume}: no case.toml there (not a run's folder?); give the case file "
                            f"too: fsi run CASE.toml --resume {args.resume}")
@@ -118,9 +120,14 @@ def cmd_run(args):
     try:
         summary = run_case(case, args.resume or args.output, resume=bool(args.resume))
     except Interrupted as e:  # collective: every rank stopped after the same step
+        from mpi4py import MPI
+
         if _rank() == 0:
-            print(f"fsi: {e}", file=sys.stderr)
-        return e.status
+            print(f"fsi: {e}", file=sys.stderr, flush=True)
+        # Rank 0 alone exits with the signal's status, once it has said why: Open MPI 5's mpirun
+        # tears the job down at the first rank to exit non-zero, and rank 0's message was lost.
+        MPI.COMM_WORLD.Barrier()
+        return e.status if _rank() == 0 else 0
     from fsi.studies.batch import summary_table
 
     logging.getLogger("fsi").info("summary:\n%s", summary_table([summary]))  # the study's table, one row
@@ -131,8 +138,8 @@ def _keep_users_case_file(path: Path, out: Path, resume: bool = False):
     """Refuse to run when out/case.toml, where the run writes its case record, is there but not
     one fsi wrote (the record would overwrite it: the user's comments and layout lost), whether
     it is the case file run or another. A record fsi wrote (headed cfg.RECORD_HEADER; an older
-    fsi's, or an untouched ``fsi case``: exactly its own dump), the way to resume, may be
-    rewritten."""
+    fsi's, or an untouched ``fsi case``: lines of its own dump, less keys added since), the way
+    to resume, may be rewritten."""
     from fsi import config as cfg
     from fsi.errors import ConfigError
 
@@ -145,8 +152,8 @@ def _keep_users_case_file(path: Path, out: Path, resume: bool = False):
         text = ""
     if text.startswith(cfg.RECORD_HEADER):
         return
-    try:  # an older fsi's record: exactly its own dump
-        if text == cfg.dumps(cfg.load_case(record)):
+    try:  # an older fsi's record (or an untouched fsi case): its own dump, less the keys added since
+        if set(text.splitlines()) <= set(cfg.dumps(cfg.load_case(record)).splitlines()):
             return
     except ConfigError:  # not loadable alone: not known to be fsi's, so kept
         pass
@@ -299,12 +306,13 @@ def cmd_plot(args):
     d = Path(args.directory)
     if not d.is_dir():
         what = "not a folder" if d.exists() else "no such folder"
-        raise FsiError(f"fsi plot {d}: {what} (give the -o folder of an fsi study)")
+        raise FsiError(f"fsi plot {d}: {what} (give the -o folder of an fsi study or run)")
     try:
         kind, names = sweep.read_record(d)
         if (d / "series.csv").exists():  # one run's folder: its E/E0 and area drift
-            name = tomllib.loads((d / "case.toml").read_text()).get("name", d.name) if (d / "case.toml").exists() \
-                else d.name
+            here = d.resolve().name  # (fsi plot . has no name of its own)
+            name = tomllib.loads((d / "case.toml").read_text()).get("name", here) if (d / "case.toml").exists() \
+                else here
             print(f"figure: {plotting.draw_cases_study(d, ['.'], [name])[0]}")
         elif kind == "cases":  # a study of one's own
             path, missing = plotting.draw_cases_study(d, names)

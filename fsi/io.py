@@ -67,6 +67,14 @@ def lock_folder(path, flag="-o"):
     :func:`unlock_folder` or the process's end."""
     import fcntl
 
+    held = _LOCKS.get(os.path.abspath(path))
+    try:
+        same = held is not None and os.fstat(held.fileno()).st_ino == os.stat(Path(path) / LOCK).st_ino
+    except (OSError, ValueError):  # the file gone, or the lock's closed
+        same = False
+    if same:  # this process's already: a second file would free both when either is closed (POSIX)
+        return
+    unlock_folder(path)  # one on a file since removed: its inode's lock is no other file's
     f = open(Path(path) / LOCK, "a+")
     try:
         fcntl.lockf(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -79,7 +87,6 @@ def lock_folder(path, flag="-o"):
     f.truncate(0)
     f.write(f"{os.getpid()}\n")
     f.flush()
-    unlock_folder(path)  # this process's earlier one on it (closing either would free both)
     _LOCKS[os.path.abspath(path)] = f
 
 

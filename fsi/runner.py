@@ -392,7 +392,8 @@ class _Progress:
         eta = 0.0 if force else max(0.0, (now - self.start) * (1 - done) / done) if done > 0 else math.nan
         text = f"{self.name}: step {step} t={t * 1e3:.5g} ms E/E0={ratio:.4f} ETA {eta:.0f} s"  # g: µs runs too
         if self.tty:
-            sys.stderr.write(f"\r[{'#' * int(30 * frac):<30}] {text}   " + ("\n" if force else ""))
+            # \x1b[K clears the rest of the line: the text's width varies (t in 5 significant digits)
+            sys.stderr.write(f"\r[{'#' * int(30 * frac):<30}] {text}\x1b[K" + ("\n" if force else ""))
             sys.stderr.flush()
         else:
             log.info(text)
@@ -455,6 +456,9 @@ class Run:
         # A resume is checked (ranks, case) before the set-up. Nothing in the folder changes
         # until the set-up has succeeded: a refused run leaves the earlier one's output whole.
         resumed = self._resumable() if resume else None
+        # The record as the checkpoint's run wrote it, read by every rank now, before rank 0
+        # rewrites it at the set-up's end (an older checkpoint's dt, the snapshots it asked for).
+        self._old_record = self._recorded_case() if resume else None
         flag = "--resume" if resume else "-o"
 
         def folder():  # held until execute ends (fsi.io.unlock_folder)
@@ -535,18 +539,22 @@ class Run:
             log.warning("%s: %s %s (%s)", case.name, petsc_options.UNUSED, " ".join(unread),
                         "misspelt, or for a solver type not in use" if fe else
                         "they are for the FE solid's Newton solver; this solid is a membrane")
+        # In 3D the enclosed volume, from the boundary's triangles (P1; none above: NaN).
+        self._triangles = (self.structure.solid.boundary_facets if fe and fl.dim == 3 else None)
+        self.A0 = self._enclosed(X0)
         self.E0 = self.structure.energy()
+        # An unstrained solid's energy is round-off (psi(I) ~ eps mu, dolfinx 0.9): none, so the
+        # ratios are NaN, not round-off over round-off.
+        if fe and abs(self.E0) <= 1e-12 * case.solid.E * abs(self.A0):
+            self.E0 = 0.0
         if not self.E0 > 0 and not resume and self.rank == 0:
             so = case.solid
-            state = ("run_case's initial" if self._caller_initial is not None else
-                     f"solid.initial = {so.initial!r}, solid.compression = {so.compression:g}")
+            state = ("run_case's initial" if self._caller_initial is not None else f"solid.initial = {so.initial!r}"
+                     + (f", solid.compression = {so.compression:g}" if so.initial != "none" else ""))
             log.warning("%s: the initial strain energy E0 = %g: the solid starts unstrained (%s) and the fluid at "
                         "rest, so nothing will move, and energy_ratio (E/E0) is NaN throughout%s", case.name, self.E0,
                         state, "; the built-in states deform the disk of solid.centre and solid.radius, which may "
                         "miss a mesh of your own" if so.shape == "mesh" and self._caller_initial is None else "")
-        # In 3D the enclosed volume, from the boundary's triangles (P1; none above: NaN).
-        self._triangles = (self.structure.solid.boundary_facets if fe and fl.dim == 3 else None)
-        self.A0 = self._enclosed(X0)
         if self.rank == 0 and case.output.fields:  # also on a resume ([output] may change)
             self.fields_dir.mkdir(exist_ok=True)
         if resume:
@@ -554,9 +562,8 @@ class Run:
         else:
             if self.rank == 0:  # the set-up has succeeded: an earlier run's output goes
                 if (self.out / "series.csv").exists():
-                    done = (self.out / "summary.toml").exists()
-                    log.info("%s: %s held an earlier run's output: replaced (%s--resume %s would have %s it)", case.name,
-                             self.out, "it had finished; " if done else "", self.out, "kept" if done else "continued")
+                    log.info("%s: %s held an earlier run's output: replaced (%s)", case.name, self.out,
+                             earlier_run(self.out, _physics(case, self.material, self._caller_initial)))
                 _clear_outputs(self.out)
             self._start(X0)
         if self.rank == 0:  # the folder is this run's from here on
@@ -620,7 +627,7 @@ class Run:
             # t / k is that dt to an ulp or so: the dt itself is this run's, or the one the folder's
             # record (not yet rewritten) gives, whichever it is close to (the record's is kept
             # where a run at its end keeps its steps' dt, so a later resume stays bitwise).
-            recorded = self._recorded_case()
+            recorded = self._old_record
             for dt in (self.dt, None if recorded is None else time_step(recorded, self._dt_material)):
                 if dt is not None and math.isclose(then_dt, dt, rel_tol=1e-9):
                     then_dt = dt
@@ -629,9 +636,9 @@ class Run:
         self.snapped_until = float(st.get("snapped_until", s.t - 0.5 * then_dt))
         self.wall_before = float(st.get("wall_seconds", 0.0))  # older checkpoints: this part only
         self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > self.snapped_until)
-        recorded = self._recorded_case()
-        missed = [t for t in self.case.output.snapshot_times if t <= self.snapped_until
-                  and (recorded is None or t not in recorded.output.snapshot_times)]
+        recorded = self._old_record  # unreadable (its files moved, say): not known, not said
+        missed = [] if recorded is None else [t for t in self.case.output.snapshot_times
+                                              if t <= self.snapped_until and t not in recorded.output.snapshot_times]
         if missed and self.rank == 0:  # asked for now, but their time has passed
             log.warning("%s: output.snapshot_times %s are before the checkpoint (t = %.6e s): not taken by this "
                         "resume (a run afresh takes them)", self.case.name, missed, s.t)
@@ -903,8 +910,9 @@ class Run:
                      f"{self.out} --set time.dt=..." if "try time.dt" in str(e) else "")
             raise type(e)(f"{e}\n(output so far and a checkpoint of step {s.step_index} are in {self.out}{again})") from e
         except OSError as e:  # a full disk, a quota: no new checkpoint (it would fail too)
+            ranks = f" (on {self.comm.size} MPI ranks, as it ran)" if self.comm.size > 1 else ""
             kept = (f"and its checkpoint of step {self.checkpointed}; make room and continue with --resume "
-                    f"{self.out}" if self.checkpointed is not None else "(no checkpoint yet: run it again)")
+                    f"{self.out}{ranks}" if self.checkpointed is not None else "(no checkpoint yet: run it again)")
             raise FsiError(f"{where}: writing the output failed ({e}); what was written stays in {self.out}, "
                            f"{kept}") from e
         finally:
@@ -978,6 +986,25 @@ def _physics(case: cfg.Case, material=None, initial=None) -> str:
     d["time"] = {k: v for k, v in d["time"].items() if k not in ("t_end", "max_steps")}
     return "\n".join(f"{sec}.{k} = {cfg._toml_value(v)}" for sec, vals in d.items() if isinstance(vals, dict)
                      for k, v in vals.items())
+
+
+def earlier_run(out, physics, how=None) -> str:
+    """What --resume would have done with the earlier run in ``out`` (said when -o replaces it),
+    for a run of the case whose :func:`_physics` is ``physics``: kept it (finished), continued it
+    (its checkpoint), or refused it (another case: the checkpoint's own record says). ``how``:
+    the resume's words (a study's is its --resume flag), else ``--resume out``."""
+    out = Path(out)
+    how = how or f"--resume {out}"
+    try:
+        with np.load(out / checkpoint.NAME) as z:
+            then = str(z["case"])
+    except (OSError, KeyError, ValueError):
+        return "it left no checkpoint to resume from"
+    said = physics_changes(then, physics)
+    if said:
+        return f"it was another case ({said}): {how} would have refused it"
+    done = (out / "summary.toml").exists()
+    return f"{'it had finished; ' if done else ''}{how} would have {'kept' if done else 'continued'} it"
 
 
 RESUMABLE_CHANGES = ("time.t_end, time.max_steps, the time step (time.dt, time.safety), the guards "

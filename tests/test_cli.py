@@ -195,6 +195,10 @@ def test_a_users_case_file_is_not_overwritten(tmp_path):
     old.mkdir()
     (old / "case.toml").write_text(cfg.dumps(cfg.Case()))
     cli._keep_users_case_file(old / "case.toml", old)
+    # ... one without the keys added since (an older fsi's dump: params, say) too.
+    (old / "case.toml").write_text(cfg.dumps(cfg.Case()).replace("params = {}\n", ""))
+    cli._keep_users_case_file(old / "case.toml", old)
+    cli._keep_users_case_file(tmp_path / "c.toml", old)  # run from another file into it too
     (old / "case.toml").write_text("# mine\n" + cfg.dumps(cfg.Case()))
     with pytest.raises(ConfigError, match="fsi did not write it"):
         cli._keep_users_case_file(old / "case.toml", old)
@@ -237,7 +241,8 @@ def test_a_resume_with_no_step_left_reports_the_last_ratio(tmp_path):
     assert more.returncode == 0 and "step 8 t=" in more.stderr, more.stderr
     (tmp_path / "empty").mkdir()
     for args, said in ((["run", "-o", "x"], "fsi run: give a case file (fsi run CASE.toml -o DIR), or --resume DIR"),
-                       (["run", "--resume", "empty"], "--resume empty: no case.toml there (not a run's folder?)")):
+                       (["run", "--resume", "empty"], "--resume empty: no case.toml there (not a run's folder?)"),
+                       (["run", "--resume", "nowhere"], "--resume nowhere: no such folder")):
         out = fsi_cli(*args, cwd=tmp_path)
         assert out.returncode == 2 and out.stderr.startswith(f"fsi: error: {said}"), out.stderr
     assert not (tmp_path / "x").exists()
@@ -410,7 +415,8 @@ def test_a_study_resumes(tmp_path):
     again = fsi_cli(*study, "solid.E=1e7,4e7", "-o", "cut", cwd=tmp_path)  # no --resume: every case afresh
     assert again.returncode == 0 and "done before" not in again.stdout and again.stdout.count(" done\n") == 2, again.stdout
     # ... and says so on the console, for each finished case it replaces.
-    assert f"case a-E=1e7: the earlier output in {Path('cut') / 'a-E=1e7'} is replaced (--resume would have kept it)" \
+    where = Path("cut") / "a-E=1e7"
+    assert f"case a-E=1e7: the earlier output in {where} is replaced (it had finished; --resume would have kept it)" \
         in again.stdout, again.stdout
     assert all(line.strip() for line in again.stdout.splitlines()), again.stdout  # no blank progress lines
     assert "resumed" not in (tmp_path / "cut" / "a-E=1e7" / "run.log").read_text()
@@ -652,6 +658,9 @@ def test_a_second_run_into_a_folder_in_use_is_refused(tmp_path):
         in after.stderr, after.stderr
     last = fsi_cli("run", "c.toml", "-o", "out", "--set", "time.max_steps=2", cwd=tmp_path)  # over a finished run
     assert "replaced (it had finished; --resume out would have kept it)" in last.stderr, last.stderr
+    other = fsi_cli("run", "c.toml", "-o", "out", "--set", "time.max_steps=2", "--set", "fluid.n=48", cwd=tmp_path)
+    assert "replaced (it was another case (fluid.n: 32 then, 48 now): --resume out would have refused it)" in \
+        other.stderr, other.stderr
 
 
 def test_a_users_material_takes_its_parameters_from_the_case(tmp_path):
@@ -746,6 +755,19 @@ def _lock_is_free(folder) -> bool:
     out = subprocess.run([sys.executable, "-c", probe, str(Path(folder) / ".fsi.lock")], capture_output=True,
                          text=True, check=True)
     return out.stdout.strip() == "free"
+
+
+def test_a_folder_locked_twice_by_one_process_stays_locked(tmp_path):
+    """lock_folder twice on one folder in one process (two Runs there in one session): it stays
+    locked until unlocked (before, the second call closed the first's file, and POSIX dropped
+    the process's lock on it, the second's too: another process could then take it)."""
+    from fsi.io import lock_folder, unlock_folder
+
+    lock_folder(tmp_path)
+    lock_folder(tmp_path)
+    assert not _lock_is_free(tmp_path)
+    unlock_folder(tmp_path)
+    assert _lock_is_free(tmp_path)
 
 
 def test_a_failed_run_and_a_study_free_their_folders_lock(tmp_path):

@@ -83,9 +83,20 @@ def descendants(pid):
     return found
 
 
-def start_and_stop(case_path, out, sig, after_rows, ranks=1):
+def _is_rank(pid):
+    """Whether process ``pid`` is an fsi rank (python -m fsi), not mpirun or its daemons."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            words = fh.read().split(b"\0")
+    except OSError:
+        return False
+    return b"-m" in words and b"fsi" in words and b"python" in words[0]
+
+
+def start_and_stop(case_path, out, sig, after_rows, ranks=1, ranks_only=False):
     """Start ``fsi run``; once the series has ``after_rows`` data rows send ``sig`` to it and
-    every process below it (mpirun and its ranks). Returns (its return code, its stderr)."""
+    every process below it (mpirun and its ranks; ``ranks_only``: the ranks alone). Returns (its
+    return code, its stderr)."""
     p = subprocess.Popen(fsi_command("run", str(case_path), "-o", str(out), ranks=ranks), start_new_session=True,
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env={**os.environ, **MPI_ENV})
     series = out / "series.csv"
@@ -97,7 +108,8 @@ def start_and_stop(case_path, out, sig, after_rows, ranks=1):
             time.sleep(0.002)
         for pid in [p.pid, *descendants(p.pid)]:
             try:
-                os.kill(pid, sig)
+                if not ranks_only or _is_rank(pid):
+                    os.kill(pid, sig)
             except ProcessLookupError:
                 pass
         _, err = p.communicate(timeout=120)
@@ -204,12 +216,19 @@ def test_signal_checkpoints_and_exits(tmp_path, serial_reference, sig, status):
 
 
 def test_a_signal_to_a_parallel_run_says_to_resume_on_its_ranks(tmp_path):
-    """SIGTERM to mpirun -n 2 reaches the ranks: they stop after the same step with a checkpoint,
-    and the message says the resume must run on 2 ranks too (a serial one is refused)."""
+    """SIGTERM to the ranks of mpirun -n 2: they stop after the same step with a checkpoint, rank
+    0 says the resume must run on 2 ranks too (a serial one is refused), and mpirun exits with
+    its status, 143. (A signal to mpirun itself reaches the ranks too, but Open MPI 5's mpirun
+    stops forwarding their output: the checkpoint is written, its message not shown.)"""
     path = write_case(tmp_path, collagen_case(*SERIAL_SETS))
-    code, err = start_and_stop(path, tmp_path / "out", signal.SIGTERM, after_rows=50, ranks=2)
-    assert "stopped by SIGTERM after step" in err and "(on 2 MPI ranks, as it ran)" in err, (code, err)
-    assert (tmp_path / "out" / checkpoint.NAME).exists()
+    out = tmp_path / "out"
+    code, err = start_and_stop(path, out, signal.SIGTERM, after_rows=50, ranks=2, ranks_only=True)
+    assert code == 143 and "stopped by SIGTERM after step" in err and "(on 2 MPI ranks, as it ran)" in err, (code, err)
+    with np.load(out / checkpoint.NAME) as z:  # one step for all ranks: the checkpoint's, all of its rows written
+        step, ranks = int(z["step"]), int(z["ranks"])
+    assert ranks == 2 and f"after step {step} " in err and data_rows(out / "series.csv") == step + 1, err
+    serial = run_cli("run", str(path), "--resume", str(out))
+    assert serial.returncode == 2 and "written by 2 MPI rank(s); resume it with as many: mpirun -n 2" in serial.stderr
 
 
 def test_a_hang_up_under_nohup_or_a_closed_console_lets_the_run_end(tmp_path, serial_reference):
@@ -426,6 +445,7 @@ def test_an_unstrained_start_is_warned_about(tmp_path, caplog):
             run_case(collagen_case(*sets, "time.t_end=1e-5"), tmp_path / sets[0][6:13])
         said = [r.message for r in caplog.records if "initial strain energy E0 = 0" in r.message]
         assert len(said) == 1 and "nothing will move" in said[0] and "solid.initial = " in said[0], caplog.text
+        assert ("solid.compression" in said[0]) == ("none" not in sets[0]), said  # no part in "none"
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="fsi"):
         run_case(collagen_case("time.t_end=1e-5"), tmp_path / "strained")
@@ -1195,7 +1215,7 @@ def test_a_checkpoint_of_two_ranks_is_refused_serially(tmp_path):
     with np.load(out / checkpoint.NAME) as z:
         s0 = z["structure_0"]
     _edit_checkpoint(out, ranks=2, structure_1=s0[:0])
-    with pytest.raises(FsiError, match=r"written by 2 MPI rank\(s\)"):
+    with pytest.raises(FsiError, match=r"written by 2 MPI rank\(s\); resume it with as many: mpirun -n 2 fsi run"):
         run_case(cfg.load_case(out / "case.toml", ["time.max_steps=6"]), out, resume=True)
 
 
@@ -1215,3 +1235,24 @@ def test_an_older_checkpoint_resumes_with_another_dt(tmp_path):
     assert more["steps"] == 8 and more["dt"] == 1e-3
     np.testing.assert_allclose(np.diff(t)[3:], [(first + 1e-3) / 2] + [1e-3] * 4, rtol=1e-9)  # t: midpoints
     assert t[-1] + 0.5e-3 == pytest.approx(3 * first + 5e-3, rel=1e-12)
+
+
+def test_the_progress_bar_clears_what_its_last_line_left(monkeypatch):
+    """On a TTY each redraw clears the rest of the line: the text's width varies (t in 5
+    significant digits), and a shorter line left the end of the longer one on screen."""
+    import io
+
+    from fsi import runner
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty = Tty()
+    monkeypatch.setattr(runner.sys, "stderr", tty)
+    progress = runner._Progress("I", 1e-3, 0.0, 0)
+    progress.update(100, 0.71056e-3, 0.0, 0.5)
+    progress.update(141, 1e-3, 0.0, 0.278, force=True)
+    lines = tty.getvalue().split("\r")[1:]
+    assert lines[0].endswith(" s\x1b[K") and "t=0.71056 ms" in lines[0], lines
+    assert lines[1].endswith("t=1 ms E/E0=0.2780 ETA 0 s\x1b[K\n"), lines

@@ -77,8 +77,9 @@ def run_case_sets(sets: dict[str, list[cfg.Case]], outdir, jobs: int = 2, poll: 
     if twice:  # one folder for two cases running side by side: each would overwrite the other
         raise ConfigError(f"name: the cases of a study need distinct names, got {twice} more than once "
                           f"(a --set name=... renames every case)")
-    if any((Path(outdir) / f).exists() for f in ("series.csv", "checkpoint.npz")):
-        raise FsiError(f"-o {outdir}: one run's folder (its series.csv): a study there would mix its output with "
+    run_files = [f for f in ("series.csv", "checkpoint.npz") if (Path(outdir) / f).exists()]
+    if run_files:
+        raise FsiError(f"-o {outdir}: one run's folder (its {run_files[0]}): a study there would mix its output with "
                        f"the run's, and fsi plot could draw neither; give the study a folder of its own")
     if resume:
         _same_cases(Path(outdir), folders)
@@ -188,8 +189,9 @@ def _run(pending, running, failed, stop, jobs, poll, out, env, extra_args, resum
                 continue
             again = resume and (d / "checkpoint.npz").exists()
             if not resume and (d / "series.csv").exists():  # said here: the case's own note is in its run.log
-                echo(f"case {name}: the earlier output in {d} is replaced (--resume would have "
-                     f"{'kept' if (d / 'summary.toml').exists() else 'continued'} it)")
+                from fsi.runner import _physics, earlier_run
+
+                echo(f"case {name}: the earlier output in {d} is replaced ({earlier_run(d, _physics(case), '--resume')})")
             record.write_text(text)
             (d / "summary.toml").unlink(missing_ok=True)  # an earlier study's: not this run's result
             logf = open(d / "run.log", "a" if again else "w")
