@@ -178,6 +178,13 @@ def test_a_builtins_params_round_trip():
                                           r"k1, fibres there \(it takes k1, k2, fibres, dispersion, tension_only\); "
                                           r"e\.g\. params = \{k1 = "):
         cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": {"k2": 3}}})
+    # An optional one given at its default is the same case as one without it (a resume with it
+    # was refused as another case).
+    bare = {"material": "holzapfel-gasser-ogden", "params": {"k1": 5e6, "k2": 3, "fibres": [[1, 0]]}}
+    explicit = {"material": "holzapfel-gasser-ogden",
+                "params": bare["params"] | {"tension_only": True, "dispersion": 0}}
+    assert cfg.case_from_dict({"solid": explicit}) == cfg.case_from_dict({"solid": bare})
+    assert cfg.case_from_dict({"solid": {"material": "mooney-rivlin", "params": {"c01_fraction": 0.25}}}).solid.params == {}
     # The example it gives, as a --set spells it, is a valid case.
     example = cfg.PARAMS_EXAMPLE["holzapfel-gasser-ogden"]
     case = cfg.case_from_dict(cfg.apply_overrides({}, ["solid.material=holzapfel-gasser-ogden",
