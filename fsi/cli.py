@@ -346,7 +346,14 @@ def cmd_case(args):
             raise FsiError(f"case {args.name!r}: 'default' or one of the collagen cases {list(rows)}")
         case = cfg.case_from_dict(cfg.apply_overrides(collagen.case_data(rows[args.name.upper()]), args.set))
     if _rank() == 0:  # once, also under mpirun
-        sys.stdout.write(cfg.dumps(case))
+        try:
+            sys.stdout.write(cfg.dumps(case))
+            sys.stdout.flush()
+        except OSError as e:  # fsi case I > my.toml on a full disk: one line, and no second try at exit
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, sys.stdout.fileno())
+            os.close(null)
+            raise FsiError(f"fsi case: cannot write the case to stdout: {e.strerror}") from None
     return 0
 
 

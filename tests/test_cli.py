@@ -41,8 +41,9 @@ def test_console_streams_closed_full_or_gone(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "out"]
     assert closed("case", "VI").returncode == 2
     with open("/dev/full", "w") as full:
-        assert subprocess.run([sys.executable, "-m", "fsi", "case", "I"], stdout=full,
-                              stderr=subprocess.DEVNULL).returncode != 0
+        out = subprocess.run([sys.executable, "-m", "fsi", "case", "I"], stdout=full, stderr=subprocess.PIPE, text=True)
+    assert out.returncode == 2 and out.stderr == (
+        "fsi: error: fsi case: cannot write the case to stdout: No space left on device\n"), out.stderr
 
 
 def fsi_cli(*args, cwd=None, prefix=()):
