@@ -357,6 +357,16 @@ def cmd_case(args):
     return 0
 
 
+class _Once(argparse.Action):
+    """A folder option given once: argparse takes the last of several, and a run went where the
+    first was not."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if getattr(namespace, self.dest) is not None:
+            parser.error(f"{option_string} given twice ({getattr(namespace, self.dest)}, {values}): give one folder")
+        setattr(namespace, self.dest, values)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fsi", description=fsi.__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"fsi {fsi.__version__}")
@@ -371,8 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
                               "existing file")
     r.add_argument("case", nargs="?", help="a TOML case file (with --resume DIR: DIR/case.toml if not given)")
     where = r.add_mutually_exclusive_group(required=True)
-    where.add_argument("-o", "--output", help="output directory")
-    where.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its newest checkpoint")
+    where.add_argument("-o", "--output", action=_Once, help="output directory")
+    where.add_argument("--resume", metavar="DIR", action=_Once, help="continue the run in DIR from its newest checkpoint")
     r.add_argument("--set", **override)
     r.set_defaults(func=cmd_run)
 
@@ -383,7 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("name", nargs="+", metavar="collagen|CASE.toml", help="collagen, or your case files")
     s.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
                    help="a study of your own: run each case once per value (repeatable: every combination)")
-    s.add_argument("-o", "--output", required=True, help="output directory")
+    s.add_argument("-o", "--output", required=True, action=_Once, help="output directory")
     s.add_argument("--quick", action="store_true", help="a short, coarse form (n = 64, 0.3 ms: well under a minute)")
     s.add_argument("-j", "--jobs", type=int, default=2, help="cases run at once (default 2)")
     s.add_argument("--resume", action="store_true",

@@ -25,6 +25,10 @@ def test_help_lists_usage(tmp_path):
     assert bad.returncode == 2 and bad.stderr.startswith("usage: fsi study ") and \
         "fsi study: error: --jobs must be at least 1, got 0" in bad.stderr, bad.stderr
     assert not (tmp_path / "x").exists()
+    for words in (["run", "c.toml", "-o", "a", "-o", "b"], ["study", "collagen", "-o", "a", "--output", "b"]):
+        twice = subprocess.run([sys.executable, "-m", "fsi", *words], capture_output=True, text=True, cwd=tmp_path)
+        assert twice.returncode == 2 and "given twice (a, b): give one folder" in twice.stderr, twice.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
 def test_console_streams_closed_full_or_gone(tmp_path):
