@@ -271,6 +271,36 @@ def test_predictor_on_a_straight_path():
     assert its[3:] == [1] * 5, its
 
 
+def test_a_retry_with_fresh_tangents_ends_with_them(monkeypatch):
+    """A solve whose lagged-tangent attempt fails is retried with a fresh tangent every
+    iteration; that mode ends with the retry, so the solves after it reuse their tangent again
+    (had it stayed on, every later iteration would have refactorised)."""
+    from fsi.errors import SolidSolveError
+
+    m = disk_mesh(spacing=0.05, comm=MPI.COMM_WORLD)
+    solid = QuasiStaticSolid(m, NeoHookean(E=2e7, nu=0.27), reuse_jacobian=True)
+    X = solid.boundary_points - 0.5
+    u_b = np.column_stack([np.zeros(len(X)), -0.2 * X[:, 1] * np.abs(X[:, 1])])
+    solid.solve(u_b)
+    newton, modes = solid._newton, []
+
+    def first_fails(g):  # the lagged attempt fails (as a kink in psi can make it), the retry not
+        modes.append(solid._full_newton)
+        if len(modes) == 1:
+            raise SolidSolveError("injected")
+        return newton(g)
+
+    monkeypatch.setattr(solid, "_newton", first_fails)
+    solid.solve(1.01 * u_b)
+    assert modes == [False, True] and solid._full_newton is False
+    monkeypatch.setattr(solid, "_newton", newton)
+    assembled = []
+    tangent = solid._assemble_tangent
+    monkeypatch.setattr(solid, "_assemble_tangent", lambda A: assembled.append(1) or tangent(A))
+    solid.solve(1.3 * u_b)  # a step that takes Newton iterations: the retry's tangent serves them
+    assert solid.newton_iterations >= 3 and len(assembled) <= 1, (solid.newton_iterations, assembled)
+
+
 def test_user_pc_from_options():
     """PETSc options name a factorisation of the user's own (PCCHOLESKY reordering by nested
     dissection, which factors AIJ only; or LU): it replaces the blocked default, and the
