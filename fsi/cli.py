@@ -53,15 +53,21 @@ class _Console:
     def _gone(self, error):
         if error.errno not in (errno.EPIPE, errno.EIO):  # a full disk, say: a real failure, said
             raise error
-        try:
-            null = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(null, self._stream.fileno())
-            os.close(null)
-        except (OSError, ValueError):  # no descriptor (a captured stream): the writes still fail quietly
-            pass
+        _to_devnull(self._stream)
 
     def __getattr__(self, name):
         return getattr(self._stream, name)
+
+
+def _to_devnull(stream):
+    """Point ``stream``'s descriptor at /dev/null: what it still buffers, and the interpreter's
+    last flush, then go nowhere instead of failing again."""
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, stream.fileno())
+        os.close(null)
+    except (OSError, ValueError):  # no descriptor (a captured stream): its writes still fail quietly
+        pass
 
 
 def _open_closed_streams():
@@ -350,9 +356,7 @@ def cmd_case(args):
             sys.stdout.write(cfg.dumps(case))
             sys.stdout.flush()
         except OSError as e:  # fsi case I > my.toml on a full disk: one line, and no second try at exit
-            null = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(null, sys.stdout.fileno())
-            os.close(null)
+            _to_devnull(sys.stdout)
             raise FsiError(f"fsi case: cannot write the case to stdout: {e.strerror}") from None
     return 0
 

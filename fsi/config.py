@@ -255,17 +255,17 @@ class SolidConfig(_Section):
         problem = params_problem(self.params, builtin)
         _check(problem is None, s, "params", self.params, problem)
         if builtin is not None and self.params:  # their values: the material's own checks (k1 >= 0, ...)
-                import inspect
+            import inspect
 
-                from fsi.solid.materials import MATERIALS as CLASSES, make_material
+            from fsi.solid.materials import MATERIALS as CLASSES, make_material
 
-                make_material(self.material, own=self.params, E=self.E, nu=self.nu)
-                # An optional one at its default is dropped: the same case, written or not (a
-                # resume, a study's kept case, compare cases by their records).
-                defaults = {k: p.default for k, p in inspect.signature(CLASSES[builtin]).parameters.items()
-                            if k in MATERIALS[builtin][1]}
-                object.__setattr__(self, "params", {k: v for k, v in self.params.items()
-                                                    if not (k in defaults and v == defaults[k])})
+            make_material(self.material, own=self.params, E=self.E, nu=self.nu)
+            # An optional one at its default is dropped: the same case, written or not (a
+            # resume, a study's kept case, compare cases by their records).
+            defaults = {k: p.default for k, p in inspect.signature(CLASSES[builtin]).parameters.items()
+                        if k in MATERIALS[builtin][1]}
+            object.__setattr__(self, "params", {k: v for k, v in self.params.items()
+                                                if not (k in defaults and v == defaults[k])})
         _check(0 < self.newton_rtol < 1, s, "newton_rtol", self.newton_rtol,
                "a tolerance in (0, 1): Newton stops when the interior residual is below it times the reaction")
         _check(self.stiffness > 0, s, "stiffness", self.stiffness, "a positive spring stiffness is required")

@@ -627,8 +627,8 @@ class Run:
             # t / k is that dt to an ulp or so: the dt itself is this run's, or the one the folder's
             # record (not yet rewritten) gives, whichever it is close to (the record's is kept
             # where a run at its end keeps its steps' dt, so a later resume stays bitwise).
-            recorded = self._old_record
-            for dt in (self.dt, None if recorded is None else time_step(recorded, self._dt_material)):
+            old = self._old_record
+            for dt in (self.dt, None if old is None else time_step(old, self._dt_material)):
                 if dt is not None and math.isclose(then_dt, dt, rel_tol=1e-9):
                     then_dt = dt
                     break
@@ -636,9 +636,9 @@ class Run:
         self.snapped_until = float(st.get("snapped_until", s.t - 0.5 * then_dt))
         self.wall_before = float(st.get("wall_seconds", 0.0))  # older checkpoints: this part only
         self.pending_snaps = sorted(t for t in self.case.output.snapshot_times if t > self.snapped_until)
-        recorded = self._old_record  # unreadable (its files moved, say): not known, not said
-        missed = [] if recorded is None else [t for t in self.case.output.snapshot_times
-                                              if t <= self.snapped_until and t not in recorded.output.snapshot_times]
+        old = self._old_record  # unreadable (its files moved, say): not known, not said
+        missed = [] if old is None else [t for t in self.case.output.snapshot_times
+                                         if t <= self.snapped_until and t not in old.output.snapshot_times]
         if missed and self.rank == 0:  # asked for now, but their time has passed
             log.warning("%s: output.snapshot_times %s are before the checkpoint (t = %.6e s): not taken by this "
                         "resume (a run afresh takes them)", self.case.name, missed, s.t)
@@ -658,6 +658,10 @@ class Run:
             log.info("%s: nothing to run: the checkpoint is at or past the end asked for (time.t_end = %.6e s, "
                      "time.max_steps = %d: step %d)", self.case.name, self.case.time.t_end,
                      self.case.time.max_steps, self.n_steps)
+
+    def _as_it_ran(self):
+        """For a resume hint: a checkpoint resumes on as many ranks as wrote it."""
+        return f" (on {self.comm.size} MPI ranks, as it ran)" if self.comm.size > 1 else ""
 
     def _recorded_case(self):
         """The case of the folder's record (DIR/case.toml, as the checkpoint's run wrote it: a
@@ -823,8 +827,8 @@ class Run:
         return np.linalg.norm(X[self.pairs[:, 0]] - X[self.pairs[:, 1]], axis=1)
 
     def close(self):
-        """Free the folder's lock and the series file of a Run made but not executed (execute frees
-        them itself); ``with Run(case, out) as run:`` does it at the block's end."""
+        """Free the folder's lock and the series file (execute ends with it; for a Run made but not
+        executed, ``with Run(case, out) as run:`` calls it at the block's end)."""
         if self.rank == 0:
             if getattr(self, "series", None) is not None:
                 self.series.close()
@@ -888,7 +892,7 @@ class Run:
                     self.write_checkpoint()
                     raise Interrupted(f"{case.name}: stopped by {signal.Signals(signum).name} after step {n} "
                                       f"(t = {s.t:.6e} s); checkpoint written; continue with --resume {self.out}"
-                                      + (f" (on {self.comm.size} MPI ranks, as it ran)" if self.comm.size > 1 else ""),
+                                      f"{self._as_it_ran()}",
                                       EXIT_STATUS[signum])
             # Snapshots asked for between the last step's midpoint and t_end (t_end itself, often)
             # show that step, at its midpoint time, as every snapshot does (the solid is solved
@@ -910,16 +914,14 @@ class Run:
                      f"{self.out} --set time.dt=..." if "try time.dt" in str(e) else "")
             raise type(e)(f"{e}\n(output so far and a checkpoint of step {s.step_index} are in {self.out}{again})") from e
         except OSError as e:  # a full disk, a quota: no new checkpoint (it would fail too)
-            ranks = f" (on {self.comm.size} MPI ranks, as it ran)" if self.comm.size > 1 else ""
             kept = (f"and its checkpoint of step {self.checkpointed}; make room and continue with --resume "
-                    f"{self.out}{ranks}" if self.checkpointed is not None else "(no checkpoint yet: run it again)")
+                    f"{self.out}{self._as_it_ran()}" if self.checkpointed is not None else
+                    "(no checkpoint yet: run it again)")
             raise FsiError(f"{where}: writing the output failed ({e}); what was written stays in {self.out}, "
                            f"{kept}") from e
         finally:
             restore_signals()
-            if self.rank == 0:
-                self.series.close()
-                unlock_folder(self.out)  # the run's writes are done (a failed set-up frees it in __init__)
+            self.close()  # the run's writes are done (a failed set-up frees the folder in __init__)
         # A part that took no step (a resume already at its end) gives the series' last E/E0.
         progress.update(s.step_index, s.t, t_start, ratio if math.isfinite(ratio) or not summary
                         else summary["ratio_end"], force=True)

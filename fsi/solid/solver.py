@@ -299,8 +299,8 @@ class QuasiStaticSolid:
         # The tangent's boundary columns before they are eliminated: their mat-vec lifts a
         # boundary increment into the interior's right-hand side (see _predict). A column
         # subset, not a copy of the whole tangent: the same sums (the other columns' terms are
-        # exact zeros), a fraction of the work (a mat-vec with the copy was 4% of the step).
-        self._K_b = None  # made at the first tangent assembly
+        # exact zeros), one matrix fewer (the step's time unchanged within noise, measured).
+        self._K_b = None  # made at the first tangent assembly, with _gap_vec
         self._A.setOption(PETSc.Mat.Option.KEEP_NONZERO_PATTERN, True)
         self._set_up_snes(petsc_prefix)
 
@@ -327,7 +327,6 @@ class QuasiStaticSolid:
         self._xs = self._x.duplicate()
         self._f0 = self._b.duplicate()
         self._lift = self._b.duplicate()
-        self._gap_vec = None
         self._fnorms = []
         self._jac_ready = self._stale = self._full_newton = False
         self._extra_its = 0
@@ -551,9 +550,10 @@ class QuasiStaticSolid:
             order = np.argsort(self._own_rows_global, kind="stable")
             self._cols_is = PETSc.IS().createGeneral(self._own_rows_global[order], comm=self.comm)
             self._cols_order = order  # the owned boundary rows in the columns' (sorted) order
-        self._K_b = A.createSubMatrix(self._rows_is, self._cols_is, submat=self._K_b)
-        if self._gap_vec is None:
+            self._K_b = A.createSubMatrix(self._rows_is, self._cols_is)
             self._gap_vec = self._K_b.createVecRight()
+        else:  # into the same matrix: its pattern is set
+            A.createSubMatrix(self._rows_is, self._cols_is, submat=self._K_b)
         # Rows and columns: symmetric (Cholesky); _predict carries du_b into the interior.
         A.zeroRowsColumns(self._own_rows_global, diag=self._k)
 
