@@ -97,6 +97,20 @@ def params_problem(params, builtin=None, given=()):
     return None
 
 
+def without_defaults(builtin, params) -> dict:
+    """solid.params less the built-in material ``builtin``'s optional ones at their defaults (all
+    of them for a material of your own: None)."""
+    if builtin not in MATERIALS:
+        return dict(params)
+    import inspect
+
+    from fsi.solid.materials import MATERIALS as CLASSES
+
+    defaults = {k: p.default for k, p in inspect.signature(CLASSES[builtin]).parameters.items()
+                if k in MATERIALS[builtin][1]}
+    return {k: v for k, v in params.items() if not (k in defaults and v == defaults[k])}
+
+
 def _param(v, depth):
     """A solid.params value as fsi keeps it (numbers as floats), or None if it is none: a number,
     a bool, or a nonempty list of them ``depth`` deep (a fibre direction, a list of those)."""
@@ -255,17 +269,12 @@ class SolidConfig(_Section):
         problem = params_problem(self.params, builtin)
         _check(problem is None, s, "params", self.params, problem)
         if builtin is not None and self.params:  # their values: the material's own checks (k1 >= 0, ...)
-            import inspect
-
-            from fsi.solid.materials import MATERIALS as CLASSES, make_material
+            from fsi.solid.materials import make_material
 
             make_material(self.material, own=self.params, E=self.E, nu=self.nu)
             # An optional one at its default is dropped: the same case, written or not (a
             # resume, a study's kept case, compare cases by their records).
-            defaults = {k: p.default for k, p in inspect.signature(CLASSES[builtin]).parameters.items()
-                        if k in MATERIALS[builtin][1]}
-            object.__setattr__(self, "params", {k: v for k, v in self.params.items()
-                                                if not (k in defaults and v == defaults[k])})
+            object.__setattr__(self, "params", without_defaults(builtin, self.params))
         _check(0 < self.newton_rtol < 1, s, "newton_rtol", self.newton_rtol,
                "a tolerance in (0, 1): Newton stops when the interior residual is below it times the reaction")
         _check(self.stiffness > 0, s, "stiffness", self.stiffness, "a positive spring stiffness is required")

@@ -8,6 +8,7 @@ integrated by the midpoint rule. So E_s + E_k + dissipated is conserved to O(dt^
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -1023,6 +1024,10 @@ def physics_changes(then: str, now: str) -> str:
     if "solid.mesh_file" in old:  # an older fsi's, relative to the folder it ran from (this one)
         path = tomllib.loads(f"v = {old['solid.mesh_file']}")["v"]
         old["solid.mesh_file"] = cfg._toml_value(cfg.absolute_files({"mesh_file": path})["mesh_file"])
+    # An older fsi kept a built-in's optional params at their defaults: this one drops them.
+    with contextlib.suppress(KeyError, tomllib.TOMLDecodeError):  # none recorded: nothing to drop
+        value = tomllib.loads(f"m = {old['solid.material']}\nv = {old['solid.params']}")
+        old["solid.params"] = cfg._toml_value(cfg.without_defaults(value["m"], value["v"]))
     default = _physics_values(_physics(cfg.Case()))
     diff = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k)
                   and not (k not in old and new.get(k) == default.get(k)))

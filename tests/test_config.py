@@ -318,6 +318,14 @@ def test_a_checkpoint_of_an_older_fsi_without_a_newer_key_resumes(tmp_path):
                                                                          params={"Jm": 5.0})))
     assert physics_changes(older, mine) == 'solid.material: "neo-hookean" then, "file.py:psi" now, ' \
                                            "solid.params: none then, {Jm = 5.0} now"
+    # An older fsi recorded a built-in's optional params at their defaults, which a case now drops.
+    hgo = {"material": "holzapfel-gasser-ogden", "params": {"k1": 1e6, "k2": 1.0, "fibres": [1.0, 0.0]}}
+    now = _physics(cfg.case_from_dict({"fluid": {"n": 32}, "solid": hgo}))
+    kept = now.replace("fibres = [1.0, 0.0]}", "fibres = [1.0, 0.0], tension_only = true, dispersion = 0.0}")
+    assert kept != now and physics_changes(kept, now) == ""
+    other = kept.replace("tension_only = true", "tension_only = false")
+    assert physics_changes(other, now).startswith("solid.params: {k1 = 1000000.0, k2 = 1.0, fibres = [1.0, 0.0], "
+                                                  "tension_only = false} then")
 
 
 def test_a_sections_unknown_keyword_from_python_is_named():
