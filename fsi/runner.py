@@ -223,8 +223,6 @@ def time_step(case: cfg.Case, material=None) -> float:
 
 def _warn_odd_choices(case: cfg.Case) -> None:
     """Warn (on rank 0's log) about choices that run but are likely not what was meant."""
-    from fsi.ib import KERNELS
-
     fl, so = case.fluid, case.solid
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     if fl.threads > cores:
@@ -233,11 +231,19 @@ def _warn_odd_choices(case: cfg.Case) -> None:
     if fl.density > 30:  # denser than any liquid: SI units, most likely
         log.warning("%s: fluid.density = %g g/cm^3: fsi's units are CGS (water is 0.997 g/cm^3; %g looks like "
                     "kg/m^3)", case.name, fl.density, fl.density)
-    width = KERNELS[case.ib.kernel].width * fl.h
-    if so.kind == "fe" and so.shape != "mesh" and 2 * so.radius < width:
-        log.warning("%s: the solid's diameter 2 solid.radius = %g cm is below the kernel's width (%d h = %g cm): "
-                    "the fluid sees it smeared over the kernel; refine fluid.n", case.name, 2 * so.radius,
-                    KERNELS[case.ib.kernel].width, width)
+    if so.kind == "fe" and so.shape != "mesh":  # a mesh file's: once it is read (Run)
+        _warn_narrow(case, 2 * so.radius, "diameter 2 solid.radius")
+
+
+def _warn_narrow(case: cfg.Case, size: float, what: str) -> None:
+    """Warn when the solid (``size`` cm across, ``what`` says how measured) is narrower than the kernel."""
+    from fsi.ib import KERNELS
+
+    width = KERNELS[case.ib.kernel].width * case.fluid.h
+    if size < width:
+        log.warning("%s: the solid's %s = %g cm is below the kernel's width (%d h = %g cm): the fluid sees it "
+                    "smeared over the kernel; refine fluid.n%s", case.name, what, size, KERNELS[case.ib.kernel].width,
+                    width, " (or is the mesh in other units than cm?)" if case.solid.shape == "mesh" else "")
 
 
 def case_material(case: cfg.Case, comm=None):
@@ -500,7 +506,16 @@ class Run:
                 raise FsiError(f"--resume {self.out}: the checkpoint was written with another material (its psi "
                                f"and stress at a test deformation differ); resume with the one it was run with")
         self.centre = case.solid.centre
-        self.pairs = neighbour_pairs(self.structure.reference_positions)
+        ref = self.structure.reference_positions
+        if fe and self.rank == 0:
+            if case.solid.shape == "mesh":
+                _warn_narrow(case, float(np.min(np.ptp(ref, axis=0))), "narrowest extent (its mesh file's)")
+            moved, size = float(np.max(np.linalg.norm(X0 - ref, axis=1))), float(np.max(np.ptp(ref, axis=0)))
+            if callable(self._initial) and moved > 0.5 * size:  # the built-ins' are a fraction of it
+                log.warning("%s: the initial displacement u(X) moves boundary points by up to %g cm, %.3g times the "
+                            "solid's size (%g cm): u(X) is the displacement x - X of each point X, not its "
+                            "position x", case.name, moved, moved / size, size)
+        self.pairs = neighbour_pairs(ref)
         coarse = float(np.max(self._gaps(self.structure.reference_positions), initial=0.0)) / self.grid.h
         if case.solid.shape == "mesh" and case.ib.sample_spacing == 0 and coarse > 1:
             raise ConfigError(f"solid.mesh_file = {case.solid.mesh_file!r}: its boundary nodes lie up to "
@@ -543,7 +558,10 @@ class Run:
         # In 3D the enclosed volume, from the boundary's triangles (P1; none above: NaN).
         self._triangles = (self.structure.solid.boundary_facets if fe and fl.dim == 3 else None)
         self.A0 = self._enclosed(X0)
-        self.E0 = self.structure.energy()
+        try:
+            self.E0 = self.structure.energy()
+        except SolidSolveError as e:
+            raise SolidSolveError(f"{case.name}: step 0, t = 0, the initial state: {e}") from e
         # An unstrained solid's energy is round-off (psi(I) ~ eps mu, dolfinx 0.9): none, so the
         # ratios are NaN, not round-off over round-off.
         if fe and abs(self.E0) <= 1e-12 * case.solid.E * abs(self.A0):

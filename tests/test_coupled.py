@@ -363,6 +363,44 @@ def test_odd_choices_are_warned_about(tmp_path, caplog):
     assert any("fluid.density = 997 g/cm^3: fsi's units are CGS" in m for m in said), said
 
 
+def test_a_mesh_in_other_units_and_positions_for_displacements_are_warned_about(tmp_path, caplog):
+    """Two slips the set-up can see: a mesh file narrower than the kernel (in metres, say: the
+    radius check is for the built-in shapes), and an initial u(X) that returns positions x, not
+    displacements x - X (it moves the boundary by more than half the body's size)."""
+    import logging
+
+    import meshio
+    from mpi4py import MPI
+
+    from fsi.runner import Run
+    from fsi.solid import compat, disk_mesh
+
+    for radius, name in ((0.002, "small"), (0.2, "fine")):
+        m = disk_mesh(radius=radius, spacing=radius / 8, comm=MPI.COMM_SELF)
+        x = m.geometry.x
+        cells = compat.adjacency_array(m.geometry.dofmap, m.topology.index_map(2).size_local)
+        meshio.write(tmp_path / f"{name}.vtu", meshio.Mesh(x, [("triangle", cells)]))
+    base = cfg.case_to_dict(collagen_case(n=32, t_end=3e-5, initial="none"))
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        for name in ("small", "fine"):
+            case = cfg.case_from_dict({**base, "solid": {**base["solid"], "shape": "mesh",
+                                                         "mesh_file": str(tmp_path / f"{name}.vtu")}})
+            with Run(case, tmp_path / name):
+                pass
+        said = [r.message for r in caplog.records]
+        assert [m for m in said if "kernel's width" in m] == [
+            "I: the solid's narrowest extent (its mesh file's) = 0.004 cm is below the kernel's width (4 h = 0.125 "
+            "cm): the fluid sees it smeared over the kernel; refine fluid.n (or is the mesh in other units than cm?)"]
+        caplog.clear()
+        case = collagen_case(n=32, t_end=3e-5)
+        for name, u in (("positions", lambda X: 0.95 * (X - 0.5) + 0.5), ("displacement", lambda X: 0.05 * (0.5 - X))):
+            with Run(case, tmp_path / name, initial=u):
+                pass
+    said = [r.message for r in caplog.records if "u(X)" in r.message]
+    assert len(said) == 1 and said[0].startswith("I: the initial displacement u(X) moves boundary points by up to "), said
+    assert said[0].endswith("cm): u(X) is the displacement x - X of each point X, not its position x"), said
+
+
 def test_a_users_initial_state_runs_coupled(tmp_path):
     """solid.initial = "file.py:name", a function u(X) of the reference boundary points: the
     ellipse variant written as one (or given as run_case's initial) runs the built-in's series
@@ -550,3 +588,40 @@ def test_a_bad_energy_in_a_case_file_is_named_by_its_key(tmp_path):
                                           r"psi\(F\) must be a scalar UFL expression of F, got shape \(3,\)$"):
         run_case(case, tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_the_readmes_own_structure_runs(capsys):
+    """The README's recipe for a structure of your own (springs with a rest length, in a loop
+    of your own) runs as printed: Newton's third law to round-off every step (its own assert),
+    and the ring, released from an ellipse, has given energy to the fluid."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text.split("## Your own structure", 1)[1]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    space = {}
+    exec(compile(code, "README.md", "exec"), space)
+    ring, X0, rep = space["ring"], space["X0"], space["rep"]
+    assert capsys.readouterr().out.startswith("t = 0.200: strain energy ")
+    start = type(ring)(X0, ring.k, ring.L0)  # the ring as released
+    start.forces(X0)
+    assert 0 < rep.kinetic and ring.energy() + rep.kinetic < start.energy()  # the rest: dissipated
+
+
+def test_a_material_past_its_domain_at_the_start_is_named_not_blamed_on_the_time_step(tmp_path):
+    """A Gent solid whose initial state is past its limit (Jm = 0.001 against the ellipse's 10%
+    compression) has finite forces and a NaN energy: the run said "E0 = nan: the solid starts
+    unstrained", then blamed its time step at step 1. It now stops at set-up, naming psi."""
+    import ufl
+
+    from fsi.errors import SolidSolveError
+
+    def gent(F, Jm=0.001):
+        J = ufl.det(F)
+        return -1e6 / 2 * Jm * ufl.ln(1 - (ufl.tr(F.T * F) * J ** (-2 / 3) - 3) / Jm) + 5e6 / 2 * (J - 1) ** 2
+
+    case = collagen_case(n=32, t_end=3e-5, initial="ellipse")
+    with pytest.raises(SolidSolveError, match=r"^I: step 0, t = 0, the initial state: the strain energy is nan: psi is "
+                                              r"not finite somewhere in the solid"):
+        run_case(case, tmp_path / "gent", material=gent)
+    assert not (tmp_path / "gent" / "series.csv").exists()

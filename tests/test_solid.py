@@ -1,6 +1,7 @@
 """The hyperelastic solid: derivatives, patch test, reactions, Cook's membrane, MPI, errors."""
 
 import os
+import re
 import subprocess
 import sys
 import warnings
@@ -814,7 +815,8 @@ def test_a_users_energy_errors_name_the_material(tmp_path):
         for name in ("UFL", "ufl"):
             logging.getLogger(name).removeHandler(handler)
     assert Counter.records == 0 and not said, [str(w.message) for w in said]
-    with pytest.raises(ConfigError, match=r"^material 'gradF': psi\(F\) failed \([A-Za-z]+: "):
+    with pytest.raises(ConfigError, match=r"^material 'gradF': psi\(F\) = 0 does not depend on F \(a constant, "
+                                          r"or made of derivatives of F such as grad\(F\)"):
         QuasiStaticSolid(m, Material(psi=lambda F: ufl.inner(ufl.grad(F), ufl.grad(F)), name="gradF"))
     unstable = NeoHookean(E=2.0, nu=0.3)
     with pytest.raises(ConfigError, match=r"^material 'negative': its shear stiffness at F = I is -0.769231 < 0: "
@@ -967,6 +969,19 @@ def test_a_mesh_file_without_cell_tags_is_one_domain(tmp_path, capfd):
         assert area == pytest.approx(0.09, rel=1e-12)
 
 
+def test_a_new_elements_compile_says_nothing(tmp_path):
+    """dolfinx 0.5 compiles a new element too (a degree-3 space, say): its gcc lines went to a
+    user's log as a form's did. Run with a fresh JIT cache (HOME), so the compile happens."""
+    code = ("import logging; logging.basicConfig(level=logging.INFO)\n"
+            "from mpi4py import MPI; from dolfinx.mesh import create_unit_square; from fsi.solid import compat\n"
+            "V = compat.function_space(create_unit_square(MPI.COMM_SELF, 1, 1), 'Lagrange', 3, (2,))\n"
+            "print(V.dofmap.index_map.size_local)\n")
+    env = dict(os.environ, HOME=str(tmp_path))
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0 and p.stdout.split() == ["16"], p.stderr
+    assert "gcc" not in p.stderr and "build_ext" not in p.stderr, p.stderr
+
+
 def test_a_new_forms_compile_says_nothing(caplog):
     """The JIT's first compile of a form (distutils under cffi) logs each gcc command line at INFO
     on the root logger, which it sets to INFO: a user's script saw them. compat.form drops them
@@ -980,3 +995,95 @@ def test_a_new_forms_compile_says_nothing(caplog):
     compat.form(time.time() * ufl.dx(domain=m))  # a constant no form had: compiled now
     assert not [r for r in caplog.records if r.name == "root" and r.levelno < logging.WARNING], caplog.text
     assert logging.getLogger().level == logging.WARNING
+
+
+def test_a_mesh_that_is_not_triangles_or_tetrahedra_is_refused_by_name(tmp_path):
+    """Quadrilaterals ran until the output crashed (and one quadrature point is not exact for
+    Q1); a surface mesh of a sphere failed in dolfinx with a bare AssertionError; line cells
+    were blamed on the material. Each is refused, saying what the cells are and what is needed."""
+    import gmsh
+    import meshio
+    from dolfinx.mesh import CellType
+
+    gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("quads")
+        gmsh.model.occ.addDisk(0.5, 0.5, 0, 0.2, 0.2)
+        gmsh.model.occ.synchronize()
+        gmsh.option.setNumber("Mesh.RecombineAll", 1)
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.05)
+        gmsh.model.mesh.generate(2)
+        gmsh.write(str(tmp_path / "quad.msh"))
+        gmsh.clear()
+        gmsh.model.add("surface")
+        gmsh.model.occ.addSphere(0.5, 0.5, 0.5, 0.2)
+        gmsh.model.occ.synchronize()
+        gmsh.option.setNumber("Mesh.RecombineAll", 0)
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.1)
+        gmsh.model.mesh.generate(2)  # its surface alone: no tetrahedra
+        gmsh.write(str(tmp_path / "sphere_surface.msh"))
+    finally:
+        gmsh.finalize()
+    pts = np.array([[0.4, 0.5, 0.0], [0.5, 0.5, 0.0], [0.6, 0.5, 0.0]])
+    meshio.write(tmp_path / "lines.vtu", meshio.Mesh(pts, [("line", np.array([[0, 1], [1, 2]]))]))
+    for name, said in (("quad.msh", "it has quadrilateral cells: fsi's solid takes triangles"),
+                       ("sphere_surface.msh", "it has 2D cells in 3D space: the solid needs cells that fill"),
+                       ("lines.vtu", "it has 1D cells in 2D space")):
+        with pytest.raises(ConfigError, match=f"^{re.escape(said)}"):
+            load_mesh(tmp_path / name, comm=MPI.COMM_SELF)
+    quads = create_unit_square(MPI.COMM_SELF, 2, 2, CellType.quadrilateral)
+    with pytest.raises(ConfigError, match=r"^the solid's mesh has quadrilateral cells: fsi's solid takes triangles$"):
+        QuasiStaticSolid(quads, NeoHookean(E=1e6, nu=0.3))
+
+
+def test_a_psi_that_is_constant_or_holds_a_nan_is_named():
+    """psi(F) = 0 * tr(F) (UFL folds it to 0) failed deep in UFL ('NoneType' has no attribute
+    'ufl_cargo'); a nan parameter gave pages of gcc errors about the literal. Both are named;
+    so is a psi with no shear stiffness at rest (one written for C instead of F)."""
+    m = create_unit_square(MPI.COMM_SELF, 2, 2)
+    nan = float("nan")
+    for psi, said in ((lambda F: 0 * ufl.tr(F), "psi(F) = 0 does not depend on F"),
+                      (lambda F: ufl.as_ufl(1e3), "psi(F) = 1000.0 does not depend on F"),
+                      (lambda F: 1e6 * (ufl.tr(F.T * F) - 3) + nan * (ufl.det(F) - 1) ** 2,
+                       "psi(F) holds the number(s) nan (a parameter that is nan or inf?)"),
+                      (lambda F: 1e6 * (ufl.tr(F) - 3) + 1e6 * (ufl.det(F) - 1) ** 2,
+                       "its shear stiffness at F = I is 0, not positive: psi resists no shear at rest (psi(F) "
+                       "takes the deformation gradient F, not C = F^T F")):
+        with pytest.raises(ConfigError, match=f"^material '<lambda>': {re.escape(said)}"):
+            QuasiStaticSolid(m, psi)
+
+
+def test_a_psi_outside_its_domain_is_named_by_the_energy():
+    """Gent's ln(1 - (I1 - 3)/Jm) is NaN past its limit while its stress stays finite: Newton
+    converges and the energy was NaN, silently (a coupled run then blamed its time step). The
+    energy now raises, saying why; the state is the solve's."""
+    def gent(F, Jm=0.05):
+        J = ufl.det(F)
+        return -1e6 / 2 * Jm * ufl.ln(1 - (ufl.tr(F.T * F) * J ** (-2 / 3) - 3) / Jm) + 5e6 / 2 * (J - 1) ** 2
+
+    s = QuasiStaticSolid(disk_mesh(radius=0.2, spacing=0.04, comm=MPI.COMM_SELF), gent)
+    X = s.boundary_points
+    u = np.zeros_like(X)
+    u[:, 1] = 0.02 * (X[:, 1] - 0.5)
+    s.solve(u)
+    assert 0 < s.strain_energy() < np.inf
+    u[:, 1] = 0.5 * (X[:, 1] - 0.5)
+    R = s.solve(u)
+    assert np.all(np.isfinite(R)) and np.array_equal(s.boundary_displacement(), u)
+    with pytest.raises(SolidSolveError, match=r"^the strain energy is nan: psi is not finite somewhere in the solid, "
+                                              r"used outside its domain there \(e\.g\. a log"):
+        s.strain_energy()
+
+
+def test_an_unknown_material_that_looks_like_a_file_gets_a_hint():
+    """material="gent.py" (the ":name" forgotten) or "gent.py:gent " (a space) is not a file's
+    material: the error says how one is named."""
+    from fsi.solid.materials import as_material
+
+    for name in ("gent.py", "gent.py:gent "):
+        with pytest.raises(ConfigError, match=r'; your own is "file\.py:name" \(the file, a colon, the name of its '
+                                              r'psi or Material; no spaces\)$'):
+            as_material(name)
+    with pytest.raises(ConfigError, match=r"^unknown material 'gnet'; known: [a-z, -]+$"):
+        as_material("gnet")

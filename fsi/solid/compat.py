@@ -23,15 +23,17 @@ _NEW_SPACES = hasattr(fem, "functionspace")
 
 
 def function_space(mesh, family, degree, shape=()):
-    """A Lagrange/DG space of scalars (shape ()), vectors (d,) or tensors (d, d)."""
+    """A Lagrange/DG space of scalars (shape ()), vectors (d,) or tensors (d, d) (0.5 compiles a
+    new element: quietly, as a form)."""
     shape = tuple(shape)
-    if _NEW_SPACES:
-        return fem.functionspace(mesh, (family, degree, shape) if shape else (family, degree))
-    if len(shape) == 0:
-        return fem.FunctionSpace(mesh, (family, degree))
-    if len(shape) == 1:
-        return fem.VectorFunctionSpace(mesh, (family, degree), dim=shape[0])
-    return fem.TensorFunctionSpace(mesh, (family, degree), shape=shape)
+    with _quiet_compiler():
+        if _NEW_SPACES:
+            return fem.functionspace(mesh, (family, degree, shape) if shape else (family, degree))
+        if len(shape) == 0:
+            return fem.FunctionSpace(mesh, (family, degree))
+        if len(shape) == 1:
+            return fem.VectorFunctionSpace(mesh, (family, degree), dim=shape[0])
+        return fem.TensorFunctionSpace(mesh, (family, degree), shape=shape)
 
 
 def petsc_vector(u):

@@ -291,7 +291,9 @@ def make_material(name, own=None, **params):
         return as_material(name, params, "solid.material", own=own)
     key = str(name).strip().lower().replace("_", "-").replace(" ", "-")
     if key not in MATERIALS:
-        raise ConfigError(f"unknown material {name!r}; known: {', '.join(sorted(MATERIALS))}")
+        hint = ('; your own is "file.py:name" (the file, a colon, the name of its psi or Material; no spaces)'
+                if ".py" in str(name) else "")
+        raise ConfigError(f"unknown material {name!r}; known: {', '.join(sorted(MATERIALS))}{hint}")
     own = own or {}
     problem = params_problem(own, key, given=params)
     if problem:

@@ -37,12 +37,28 @@ class SolidMesh:
 
 
 def as_solid_mesh(mesh):
-    if isinstance(mesh, SolidMesh):
-        return mesh
-    if not (hasattr(mesh, "topology") and hasattr(mesh, "geometry")):
-        raise ConfigError(f"mesh must be a dolfinx mesh or an fsi.solid SolidMesh (e.g. disk_mesh(...)), "
-                          f"got {type(mesh).__name__}")
-    return SolidMesh(mesh)
+    if not isinstance(mesh, SolidMesh):
+        if not (hasattr(mesh, "topology") and hasattr(mesh, "geometry")):
+            raise ConfigError(f"mesh must be a dolfinx mesh or an fsi.solid SolidMesh (e.g. disk_mesh(...)), "
+                              f"got {type(mesh).__name__}")
+        mesh = SolidMesh(mesh)
+    problem = cell_problem(mesh.mesh.topology.cell_type.name, mesh.mesh.topology.dim, mesh.mesh.geometry.dim)
+    if problem:
+        raise ConfigError(f"the solid's mesh {problem}")
+    return mesh
+
+
+def cell_problem(cell, tdim, gdim):
+    """What is wrong with a solid mesh of ``cell``s (a name: "triangle", ...) of dimension
+    ``tdim`` in ``gdim``-D space (None: nothing). The solid fills its region with simplices: a
+    quadrilateral's Q1 field has no constant F, which the solver's one-point quadrature and
+    its output assume."""
+    if tdim != gdim or tdim not in (2, 3):
+        return (f"has {tdim}D cells in {gdim}D space: the solid needs cells that fill its region "
+                f"(triangles in 2D, tetrahedra in 3D; a 3D gmsh model meshed with generate(3))")
+    if cell not in ("triangle", "tetrahedron"):
+        return f"has {cell} cells: fsi's solid takes {'triangles' if tdim == 2 else 'tetrahedra'}"
+    return None
 
 
 def _positive(name, value):
@@ -303,6 +319,16 @@ def load_mesh(path, comm=None, gdim=None, spacing=None, box=None):
         if gdim is None:
             _, xyz, _ = gmsh.model.mesh.getNodes()
             gdim = 2 if np.allclose(xyz.reshape(-1, 3)[:, 2], 0.0) else 3
+        # Its cells (the highest dimension with elements: a model's volume may have none), checked
+        # before dolfinx reads them (a surface mesh in 3D: a bare AssertionError there).
+        cells = max((d for d in (1, 2, 3) if len(gmsh.model.mesh.getElementTypes(d))), default=0)
+        if not cells:
+            raise _Outside("it has no cells")
+        kinds = sorted({gmsh.model.mesh.getElementProperties(t)[0].split()[0].lower()
+                        for t in gmsh.model.mesh.getElementTypes(cells)})  # "triangle", "quadrilateral", ...
+        problem = next(filter(None, (cell_problem(k, cells, gdim) for k in kinds)), None)
+        if problem:
+            raise _Outside(f"it {problem}")
         top = gmsh.model.getDimension()
         if not gmsh.model.getPhysicalGroups(top):
             # No cell tags (a .geo without Physical Surface, a meshio file without gmsh:physical):

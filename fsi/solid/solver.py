@@ -22,6 +22,7 @@ the residual evaluation that tests convergence: no extra assembly.
 
 import contextlib
 import logging
+import math
 import re
 import sys
 import warnings
@@ -34,6 +35,7 @@ from dolfinx.fem import petsc as fem_petsc
 from dolfinx.mesh import create_unit_cube, create_unit_square, exterior_facet_indices
 from mpi4py import MPI
 from petsc4py import PETSc
+from ufl.corealg.traversal import unique_pre_traversal
 
 from fsi import petsc_options
 from fsi.errors import ConfigError, SolidSolveError
@@ -108,6 +110,15 @@ def _probe_material(material, msh, comm) -> tuple[float, float, np.ndarray]:
         if not isinstance(psi, ufl.core.expr.Expr) or ufl.shape(psi) != ():
             got = f"shape {ufl.shape(psi)}" if isinstance(psi, ufl.core.expr.Expr) else type(psi).__name__
             raise ConfigError(f"material {name!r}: psi(F) must be a scalar UFL expression of F, got {got}")
+        if isinstance(psi, ufl.constantvalue.ConstantValue):  # UFL folded it: 0 * tr(F) is Zero
+            raise ConfigError(f"material {name!r}: psi(F) = {psi} does not depend on F (a constant, or made of "
+                              f"derivatives of F such as grad(F), which a psi(F) does not take): no stress and "
+                              f"no stiffness")
+        odd = sorted({float(n) for n in unique_pre_traversal(psi)
+                      if isinstance(n, ufl.constantvalue.RealValue) and not math.isfinite(float(n))}, key=str)
+        if odd:  # else the C compiler's many lines, about the literal "nan"
+            raise ConfigError(f"material {name!r}: psi(F) holds the number(s) {', '.join(map(str, odd))} (a "
+                              f"parameter that is nan or inf?)")
         return F, psi
 
     try:
@@ -143,8 +154,10 @@ def _probe_material(material, msh, comm) -> tuple[float, float, np.ndarray]:
                           f"unstable at rest (check the sign of its shear term)")
     modulus = material.modulus if material.modulus is not None else mu0
     if not modulus > 0:
-        raise ConfigError(f"material {name!r}: its shear stiffness at F = I is {mu0:.6g}, not positive; give "
-                          f"Material(..., modulus=...) (the stiffness scale of the solver's tolerances)")
+        raise ConfigError(f"material {name!r}: its shear stiffness at F = I is {mu0:.6g}, not positive: psi resists "
+                          f"no shear at rest (psi(F) takes the deformation gradient F, not C = F^T F; a purely "
+                          f"volumetric psi has no shear stiffness). A material that truly stiffens from zero "
+                          f"runs with Material(..., modulus=...), the stiffness scale of the solver's tolerances")
     said = comm.rank == 0  # the values are the same on every rank: said once, not once a rank
     if said and (P0 > 1e-10 * modulus or abs(psi0) > 1e-10 * modulus):
         warnings.warn(f"material {name!r} is not stress-free or not zero at F = I (max |P(I)| = {P0:.3e}, "
@@ -807,8 +820,16 @@ class QuasiStaticSolid:
         return self._reaction.copy()
 
     def strain_energy(self):
-        """Total strain energy int psi dX of the current state (global, every rank)."""
-        return self.comm.allreduce(fem.assemble_scalar(self._energy_form), op=MPI.SUM)
+        """Total strain energy int psi dX of the current state (global, every rank).
+
+        Raises SolidSolveError where it is not finite: psi is used outside its domain (its
+        stress, and so the solve, may be finite there: Gent's log past its limit)."""
+        E = self.comm.allreduce(fem.assemble_scalar(self._energy_form), op=MPI.SUM)
+        if not math.isfinite(E):
+            raise SolidSolveError(f"the strain energy is {E}: psi is not finite somewhere in the solid, used "
+                                  f"outside its domain there (e.g. a log or a power of a negative number: Gent's "
+                                  f"ln(1 - (I1 - 3)/Jm) past its limit)")
+        return E
 
     # The state is everything the next solve's result depends on, as one flat array of this
     # rank's share: the displacement, the kept residual, the boundary values, the last
