@@ -1087,3 +1087,14 @@ def test_an_unknown_material_that_looks_like_a_file_gets_a_hint():
             as_material(name)
     with pytest.raises(ConfigError, match=r"^unknown material 'gnet'; known: [a-z, -]+$"):
         as_material("gnet")
+
+
+def test_a_mesh_gmsh_leaves_coarse_inside_is_refused():
+    """At spacing 2e-4 on a disk of radius 0.2, gmsh's mesher returns the boundary's own
+    triangulation (8 546 cells, edges 0.3 long, instead of ~7e6): the solid would have been that,
+    silently. Refused, saying so; graded (interior_spacing) the same boundary meshes."""
+    with pytest.raises(ConfigError, match=r"^gmsh failed: its longest edge is 0\.3\d+, \d+ times the spacing 0\.0002 "
+                                          r"asked for: the mesher did not fill the interior"):
+        disk_mesh(radius=0.2, spacing=2e-4, comm=MPI.COMM_SELF)
+    graded = disk_mesh(radius=0.2, spacing=2e-4, interior_spacing=0.01, comm=MPI.COMM_SELF)
+    assert graded.topology.index_map(2).size_global > 20000

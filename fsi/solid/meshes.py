@@ -9,6 +9,7 @@ axis) and 3; a polygon tags edge i (from vertex i to i+1) as i + 1.
 
 import contextlib
 import io
+import itertools
 import math
 import os
 import tempfile
@@ -96,14 +97,16 @@ def _gmsh_session():
         gmsh.finalize()
 
 
-def _build(comm, gdim, build):
-    """Run ``build(gmsh)`` on rank 0 (it meshes the model), then distribute."""
+def _build(comm, gdim, build, size):
+    """Run ``build(gmsh)`` on rank 0 (it meshes the model at element sizes up to ``size``),
+    check the sizes, then distribute."""
     comm = MPI.COMM_WORLD if comm is None else comm
     if comm.rank == 0:
         with _gmsh_session() as gmsh:
             error = None
             try:
                 build(gmsh)
+                _check_sizes(gmsh, gdim, size)
             except Exception as e:  # noqa: BLE001  (re-raised on every rank below)
                 error = f"gmsh failed: {e}"
             comm.bcast(error, root=0)
@@ -116,6 +119,22 @@ def _build(comm, gdim, build):
             raise ConfigError(error)
         mesh, ct, ft = compat.model_to_mesh(None, comm, 0, gdim)
     return SolidMesh(mesh, ct, ft)
+
+
+def _check_sizes(gmsh, dim, size):
+    """gmsh's mesher may leave a region far coarser than asked (measured: a disk of radius 0.2 at
+    spacing 2e-4 came back as its boundary's triangulation, edges 0.3 long): refused."""
+    _, cell_nodes = gmsh.model.mesh.getElementsByType(2 if dim == 2 else 4)  # triangles, tetrahedra
+    tags, xyz, _ = gmsh.model.mesh.getNodes()
+    pos = np.zeros((int(tags.max()) + 1, 3))
+    pos[tags] = xyz.reshape(-1, 3)
+    cells = pos[cell_nodes.reshape(-1, dim + 1)]
+    longest = max(float(np.linalg.norm(cells[:, i] - cells[:, j], axis=1).max())
+                  for i, j in itertools.combinations(range(dim + 1), 2))
+    if longest > 4 * size:
+        raise RuntimeError(f"its longest edge is {longest:.3g}, {longest / size:.0f} times the spacing {size:g} asked "
+                           f"for: the mesher did not fill the interior (gmsh fails so at very fine spacings; a "
+                           f"coarser spacing, or a graded interior_spacing, meshes)")
 
 
 def _grade(gmsh, curves_or_surfaces, dim, spacing, interior_spacing):
@@ -178,7 +197,7 @@ def ellipse_mesh(centre=(0.5, 0.5), semi_axes=(0.2, 0.18), spacing=0.01, interio
         _grade(gmsh, arcs, 2, h, hi)
         gmsh.model.mesh.generate(2)
 
-    return _build(comm, 2, build)
+    return _build(comm, 2, build, max(h, hi or h))
 
 
 def disk_mesh(centre=(0.5, 0.5), radius=0.2, spacing=0.01, interior_spacing=None, comm=None):
@@ -205,7 +224,7 @@ def polygon_mesh(vertices, spacing, comm=None):
         gmsh.model.addPhysicalGroup(2, [surf], 1)
         gmsh.model.mesh.generate(2)
 
-    return _build(comm, 2, build)
+    return _build(comm, 2, build, h)
 
 
 def ball_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, spacing=0.05, comm=None):
@@ -223,7 +242,7 @@ def ball_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, spacing=0.05, comm=None):
         _grade(gmsh, surfs, 3, h, None)
         gmsh.model.mesh.generate(3)
 
-    return _build(comm, 3, build)
+    return _build(comm, 3, build, h)
 
 
 def cylinder_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, length=1.0, axis=(0, 0, 1), spacing=0.05,
@@ -251,7 +270,7 @@ def cylinder_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, length=1.0, axis=(0, 0, 1)
         _grade(gmsh, None, 3, h, None)
         gmsh.model.mesh.generate(3)
 
-    return _build(comm, 3, build)
+    return _build(comm, 3, build, h)
 
 
 class _Outside(ValueError):
