@@ -613,8 +613,14 @@ class Run:
         then = str(st.get("case", ""))
         said = physics_changes(then, _physics(self.case, self.material, self._caller_initial))
         if then and said:
+            old = _physics_values(then)  # a material or initial of the caller's: _physics names its type
+            python = [k for k, mine, pattern in (("material", self.material, r'"\w+\(.*\)"'),
+                                                 ("initial", self._caller_initial, r'"function\(.*\)"'))
+                      if mine is None and re.fullmatch(pattern, old.get(f"solid.{k}", ""))]
+            hint = (f"; its {' and '.join(python)} came from Python: run_case(case, DIR, "
+                    f"{', '.join(k + '=...' for k in python)}, resume=True)" if python else "")
             raise FsiError(f"--resume {self.out}: the checkpoint is of another case ({said}); resume with the "
-                           f"case it was written with (only {RESUMABLE_CHANGES} may change)")
+                           f"case it was written with (only {RESUMABLE_CHANGES} may change){hint}")
         return mine, st
 
     def _resume(self, mine, st):

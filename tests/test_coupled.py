@@ -186,7 +186,9 @@ def test_a_users_material_runs_coupled(tmp_path):
     assert "came from Python" not in (tmp_path / "builtin" / "case.toml").read_text()
     a, b = (read_series(tmp_path / d / "series.csv") for d in ("builtin", "mine"))
     assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
-    with pytest.raises(FsiError, match=r'another case \(solid\.material: "Material\(mine\)" then, "neo-hookean" now\)'):
+    with pytest.raises(FsiError, match=r'another case \(solid\.material: "Material\(mine\)" then, "neo-hookean" now\); '
+                                      r'.* may change\); its material came from Python: run_case\(case, DIR, '
+                                      r'material=\.\.\., resume=True\)$'):
         run_case(case, tmp_path / "mine", resume=True)
     # Another energy under the same name: the checkpoint's fingerprint (psi and P at a test
     # deformation) tells; an equal material (a new object) resumes.
