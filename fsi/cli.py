@@ -140,6 +140,22 @@ def cmd_run(args):
     return 0
 
 
+# The keys fsi's case dump has gained since it first wrote run records (an older record lacks them).
+KEYS_ADDED = {"ib.max_marker_gap", "ib.sample_spacing", "output.checkpoint_every", "solid.newton_rtol", "solid.params",
+              "time.cfl_limit"}
+
+
+def _keys(text):
+    """The "section.key" names of a case file's lines (fsi's own layout: a key a line)."""
+    section, keys = "", set()
+    for line in text.splitlines():
+        if line.startswith("["):
+            section = line.strip("[] ") + "."
+        elif " = " in line and not line.startswith("#"):
+            keys.add(section + line.split(" = ", 1)[0].strip())
+    return keys
+
+
 def _keep_users_case_file(path: Path, out: Path, resume: bool = False):
     """Refuse to run when out/case.toml, where the run writes its case record, is there but not
     one fsi wrote (the record would overwrite it: the user's comments and layout lost), whether
@@ -159,7 +175,8 @@ def _keep_users_case_file(path: Path, out: Path, resume: bool = False):
     if text.startswith(cfg.RECORD_HEADER):
         return
     try:  # an older fsi's record (or an untouched fsi case): its own dump, less the keys added since
-        if set(text.splitlines()) <= set(cfg.dumps(cfg.load_case(record)).splitlines()):
+        dump = cfg.dumps(cfg.load_case(record))
+        if set(text.splitlines()) <= set(dump.splitlines()) and _keys(dump) - _keys(text) <= KEYS_ADDED:
             return
     except ConfigError:  # not loadable alone: not known to be fsi's, so kept
         pass

@@ -207,6 +207,12 @@ def test_a_users_case_file_is_not_overwritten(tmp_path):
     (old / "case.toml").write_text("# mine\n" + cfg.dumps(cfg.Case()))
     with pytest.raises(ConfigError, match="fsi did not write it"):
         cli._keep_users_case_file(old / "case.toml", old)
+    # A short file of the user's in fsi's layout is no older fsi's dump (that had every key but
+    # those added since): kept, whichever case is run into the folder.
+    (old / "case.toml").write_text('name = "mine"\n\n[fluid]\nn = 64\n')
+    with pytest.raises(ConfigError, match=r"-o .*old: its case\.toml, where the run writes its case record, is not one "
+                                          r"fsi wrote"):
+        cli._keep_users_case_file(tmp_path / "c.toml", old)
 
 
 def test_a_run_with_a_users_file_resumes_from_elsewhere(tmp_path):
