@@ -842,3 +842,41 @@ def test_a_run_not_executed_frees_its_folder_when_closed(tmp_path):
     with pytest.raises(SolidSolveError) as failed:
         Run(squeezed, tmp_path / "bad")
     assert _lock_is_free(tmp_path / "bad")  # while `failed` still holds the exception
+
+
+def test_a_study_whose_console_is_gone_finishes_quietly(tmp_path):
+    """A study's stdout closed at once (stderr with it: `fsi study ... | head -0`) still runs
+    its cases and draws, and says nothing of the broken pipe."""
+    (tmp_path / "a.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=1e-5",
+                                             "--set", "output.fields=false").stdout)
+    p = subprocess.Popen([sys.executable, "-m", "fsi", "study", "a.toml", "--vary", "solid.E=1e7,2e7", "-o", "st",
+                          "-j", "1"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p.stdout.close()
+    err = p.stderr.read()
+    assert p.wait(timeout=300) == 0 and "Exception ignored" not in err and "BrokenPipe" not in err, err
+    assert (tmp_path / "st" / "fig_energy_ratio.png").exists()
+
+
+def test_the_cli_ignores_sigpipe_itself():
+    """fsi.cli.main ignores SIGPIPE (not only `python -m`, which Python starts so): a Python
+    that restored the default is not killed by a closed console."""
+    code = ("import signal, sys; signal.signal(signal.SIGPIPE, signal.SIG_DFL)\n"
+            "from fsi.cli import main\nsys.exit(main(['case', 'I']))\n")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    p.stdout.close()
+    assert p.wait(timeout=120) == 0
+
+
+def test_odd_folders_and_names(tmp_path):
+    """A case.toml in -o that is not text is the user's (refused, one line); a study into a
+    folder holding only a run's checkpoint is refused; `fsi case DEFAULT` is `fsi case`."""
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "case.toml").write_bytes(b'name = "\xff"\n')
+    (tmp_path / "c.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32").stdout)
+    out = fsi_cli("run", "c.toml", "-o", "o", cwd=tmp_path)
+    assert out.returncode == 2 and "is not one fsi wrote" in out.stderr and "Traceback" not in out.stderr, out.stderr
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "checkpoint.npz").write_bytes(b"")
+    out = fsi_cli("study", "collagen", "--quick", "-o", "d", cwd=tmp_path)
+    assert out.returncode == 2 and "one run's folder (its checkpoint.npz)" in out.stderr, out.stderr
+    assert fsi_cli("case", "DEFAULT").stdout == fsi_cli("case").stdout != ""

@@ -335,3 +335,9 @@ def test_a_sections_unknown_keyword_from_python_is_named():
     with pytest.raises(ConfigError, match=r"^unknown key 'solid\.radus'; did you mean 'radius'\?$"):
         cfg.SolidConfig(radus=0.1)
     assert dataclasses.replace(cfg.FluidConfig(n=32), n=64).n == 64
+
+
+def test_a_solid_that_just_fits_the_box_is_taken():
+    """A disk whose radius is the box's half less the kernel's margin fits at the centre."""
+    margin = cfg.kernel_margin(cfg.Case())
+    assert cfg.case_from_dict({"solid": {"radius": 0.5 - margin}}).solid.radius == 0.5 - margin

@@ -627,3 +627,23 @@ def test_a_material_past_its_domain_at_the_start_is_named_not_blamed_on_the_time
                                               r"not finite somewhere in the solid"):
         run_case(case, tmp_path / "gent", material=gent)
     assert not (tmp_path / "gent" / "series.csv").exists()
+
+
+def test_an_unstrained_mesh_of_ones_own_is_told_why(tmp_path, caplog):
+    """A mesh file's solid with solid.initial = "none" starts unstrained: the warning adds that
+    the built-in states deform the disk of solid.centre and solid.radius, which may miss it."""
+    import logging
+
+    from fsi.runner import Run
+
+    path = tmp_path / "sq.geo"
+    corners = [(0.35, 0.35), (0.65, 0.35), (0.65, 0.65), (0.35, 0.65)]
+    path.write_text("".join(f"Point({i + 1}) = {{{x}, {y}, 0, 1}};\n" for i, (x, y) in enumerate(corners))
+                    + "".join(f"Line({i + 1}) = {{{i + 1}, {(i + 1) % 4 + 1}}};\n" for i in range(4))
+                    + "Curve Loop(1) = {1, 2, 3, 4};\nPlane Surface(1) = {1};\n")
+    base = cfg.case_to_dict(collagen_case(n=32, t_end=1e-5, initial="none"))
+    case = cfg.case_from_dict({**base, "solid": {**base["solid"], "shape": "mesh", "mesh_file": str(path)}})
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        with Run(case, tmp_path / "o"):
+            pass
+    assert "may miss a mesh of your own" in caplog.text, caplog.text

@@ -1256,3 +1256,50 @@ def test_the_progress_bar_clears_what_its_last_line_left(monkeypatch):
     lines = tty.getvalue().split("\r")[1:]
     assert lines[0].endswith(" s\x1b[K") and "t=0.71056 ms" in lines[0], lines
     assert lines[1].endswith("t=1 ms E/E0=0.2780 ETA 0 s\x1b[K\n"), lines
+
+
+def test_a_resume_says_no_set_up_warning_again_and_reads_past_a_damaged_record(tmp_path, caplog):
+    """A resume repeats neither the unstrained-start nor the long-run warning (the run it
+    continues said them); a record damaged after the run does not stop its resume (the
+    checkpoint holds the case); -o over a run whose checkpoint is gone says so."""
+    import logging
+
+    out = tmp_path / "o"
+    run_case(collagen_case('solid.initial="none"', "time.max_steps=1", "time.t_end=1.0"), out)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        run_case(collagen_case('solid.initial="none"', "time.max_steps=2", "time.t_end=1.0"), out, resume=True)
+    assert "initial strain energy" not in caplog.text and "a long run" not in caplog.text, caplog.text
+    out = tmp_path / "m"
+    run_case(membrane_case("time.max_steps=3", "time.t_end=1.0"), out)
+    (out / "case.toml").write_text("[fluid]\nnn = 1\n")
+    assert run_case(membrane_case("time.max_steps=6", "time.t_end=1.0"), out, resume=True)["steps"] == 6
+    (out / checkpoint.NAME).unlink()
+    with caplog.at_level(logging.INFO, logger="fsi"):
+        run_case(membrane_case("time.max_steps=3", "time.t_end=1.0"), out)
+    assert "replaced (it left no checkpoint to resume from)" in caplog.text
+
+
+def test_a_folder_locked_twice_keeps_its_lock_file(tmp_path):
+    """lock_folder twice in one process keeps the first lock's file (closing it would drop the
+    POSIX lock)."""
+    from fsi import io
+
+    io.lock_folder(tmp_path)
+    first = io._LOCKS[os.path.abspath(tmp_path)]
+    try:
+        io.lock_folder(tmp_path)
+        assert io._LOCKS[os.path.abspath(tmp_path)] is first and not first.closed
+    finally:
+        io.unlock_folder(tmp_path)
+
+
+def test_sigpipe_stays_ignored_after_petsc_starts():
+    """note_signals ignores SIGPIPE even once PETSc has installed its own handler (which would
+    end the run with exit 59)."""
+    code = ("import os, signal, petsc4py; petsc4py.init(); from petsc4py import PETSc\n"
+            "from fsi.errors import note_signals\nnote_signals({})\nos.kill(os.getpid(), signal.SIGPIPE)\n"
+            "print('alive')\n")
+    env = {k: v for k, v in os.environ.items() if k != "PETSC_OPTIONS"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0 and out.stdout == "alive\n", (out.returncode, out.stderr[-500:])

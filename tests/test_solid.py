@@ -239,7 +239,7 @@ def test_predictor_extrapolates_smooth_paths(reuse):
         tangent.append(solid.residual_norms[0])
         assert np.abs(R3 - R0).max() <= 1e-8 * np.abs(R0).max()
     rate = lambda r: np.polyfit(np.log(steps), np.log(r), 1)[0]  # noqa: E731
-    assert rate(extrapolated) >= 4.5 and rate(tangent) <= 2.6, (extrapolated, tangent)
+    assert rate(extrapolated) >= 4.5 and 1.8 <= rate(tangent) <= 2.6, (extrapolated, tangent)  # 1.5: a stale lift
     assert extrapolated[-1] <= 0.01 * tangent[-1], (extrapolated, tangent)
 
 
@@ -1098,3 +1098,35 @@ def test_a_mesh_gmsh_leaves_coarse_inside_is_refused():
         disk_mesh(radius=0.2, spacing=2e-4, comm=MPI.COMM_SELF)
     graded = disk_mesh(radius=0.2, spacing=2e-4, interior_spacing=0.01, comm=MPI.COMM_SELF)
     assert graded.topology.index_map(2).size_global > 20000
+
+
+def test_a_geo_of_two_untagged_surfaces_is_one_domain(tmp_path):
+    """Every surface of an untagged .geo is the solid, not its first alone (gmsh then aborted)."""
+    geo = tmp_path / "two.geo"
+    pts = [(0.35, 0.35), (0.5, 0.35), (0.65, 0.35), (0.65, 0.65), (0.5, 0.65), (0.35, 0.65)]
+    geo.write_text("".join(f"Point({i + 1}) = {{{x}, {y}, 0, 1}};\n" for i, (x, y) in enumerate(pts))
+                   + "Line(1) = {1, 2};\nLine(2) = {2, 5};\nLine(3) = {5, 6};\nLine(4) = {6, 1};\n"
+                     "Line(5) = {2, 3};\nLine(6) = {3, 4};\nLine(7) = {4, 5};\n"
+                     "Curve Loop(1) = {1, 2, 3, 4};\nPlane Surface(1) = {1};\n"
+                     "Curve Loop(2) = {5, 6, 7, -2};\nPlane Surface(2) = {2};\n")
+    m = load_mesh(geo, spacing=0.05, comm=MPI.COMM_SELF)
+    assert set(m.cell_tags.values) == {1} and len(m.cell_tags.values) == m.topology.index_map(2).size_local
+    assert fem.assemble_scalar(compat.form(1.0 * ufl.dx(domain=m.mesh))) == pytest.approx(0.09, rel=1e-12)
+
+
+def test_the_quiet_compile_keeps_warnings_and_the_root_level_and_covers_expressions(caplog):
+    """Only the compiler's chatter (below WARNING) is dropped, the root logger's level is put back
+    whatever the compile set it to, and an Expression's compile is as quiet as a form's."""
+    import logging
+    import time
+
+    caplog.set_level(logging.WARNING)
+    with compat._quiet_compiler():
+        logging.getLogger().warning("kept")
+        logging.getLogger().setLevel(logging.INFO)  # as distutils' set_verbosity does
+    assert "kept" in caplog.text and logging.getLogger().level == logging.WARNING
+    caplog.clear()
+    caplog.handler.setLevel(logging.NOTSET)
+    m = create_unit_square(MPI.COMM_SELF, 2, 2)
+    compat.expression(time.time() * ufl.SpatialCoordinate(m)[0], np.array([[1 / 3, 1 / 3]]))  # compiled now
+    assert not [r for r in caplog.records if r.name == "root" and r.levelno < logging.WARNING], caplog.text
