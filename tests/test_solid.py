@@ -1130,3 +1130,17 @@ def test_the_quiet_compile_keeps_warnings_and_the_root_level_and_covers_expressi
     m = create_unit_square(MPI.COMM_SELF, 2, 2)
     compat.expression(time.time() * ufl.SpatialCoordinate(m)[0], np.array([[1 / 3, 1 / 3]]))  # compiled now
     assert not [r for r in caplog.records if r.name == "root" and r.levelno < logging.WARNING], caplog.text
+
+
+def test_a_reflected_boundary_fails_saying_the_residual_was_never_finite():
+    """A boundary displacement that reflects the disk (x -> -x about its centre) inverts every
+    path to it: SNES finds the first residual NaN before any norm is taken, and the error said
+    "residual norms []". It says the residual was not finite at the predictor; the state stays."""
+    s = QuasiStaticSolid(disk_mesh(radius=0.2, spacing=0.05, comm=MPI.COMM_SELF), NeoHookean(E=1e6, nu=0.3))
+    X = s.boundary_points
+    u = np.zeros_like(X)
+    u[:, 0] = -2 * (X[:, 0] - 0.5)
+    with pytest.raises(SolidSolveError, match=r"DIVERGED_FNORM_NAN \(-4\) after 1 iterations, the residual not finite "
+                                              r"at its first point \(the predictor's\); worst J = "):
+        s.solve(u)
+    assert not s.boundary_displacement().any() and abs(s.strain_energy()) <= 1e-6  # round-off on 0.9

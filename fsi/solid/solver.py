@@ -768,10 +768,11 @@ class QuasiStaticSolid:
         self.residual_norms = list(self._fnorms)
         if reason <= 0:
             given = petsc_options.given(self._prefix)  # a -solid_pc_type ilu, say, may be the cause
+            norms = (f"residual norms {[f'{r:.3e}' for r in self._fnorms[-4:]]}" if self._fnorms else
+                     "the residual not finite at its first point (the predictor's)")  # SNES tests NaN first
             raise SolidSolveError(
                 f"solid Newton solve failed: SNES reason {_REASONS.get(reason, reason)} "
-                f"({reason}) after {self.newton_iterations} iterations, residual norms "
-                f"{[f'{r:.3e}' for r in self._fnorms[-4:]]}; worst J = {self._safe_min_j():.4g}"
+                f"({reason}) after {self.newton_iterations} iterations, {norms}; worst J = {self._safe_min_j():.4g}"
                 + (f" (PETSc options given: {' '.join(given)})" if given else ""))
         # Exactly the prescribed values (Newton leaves them within an ulp or so).
         arr = self.u.x.array
