@@ -125,6 +125,8 @@ def _check_sizes(gmsh, dim, size):
     """gmsh's mesher may leave a region far coarser than asked (measured: a disk of radius 0.2 at
     spacing 2e-4 came back as its boundary's triangulation, edges 0.3 long): refused."""
     _, cell_nodes = gmsh.model.mesh.getElementsByType(2 if dim == 2 else 4)  # triangles, tetrahedra
+    if not len(cell_nodes):
+        raise RuntimeError("it made no cells")
     tags, xyz, _ = gmsh.model.mesh.getNodes()
     pos = np.zeros((int(tags.max()) + 1, 3))
     pos[tags] = xyz.reshape(-1, 3)
