@@ -1303,3 +1303,24 @@ def test_sigpipe_stays_ignored_after_petsc_starts():
     env = {k: v for k, v in os.environ.items() if k != "PETSC_OPTIONS"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert out.returncode == 0 and out.stdout == "alive\n", (out.returncode, out.stderr[-500:])
+
+
+def test_a_full_disk_under_mpirun_says_to_resume_on_as_many_ranks(tmp_path):
+    """The full-disk stop of a 2-rank run: its message names the step, the checkpoint kept, and
+    that the resume runs on 2 ranks, as it ran (a checkpoint resumes on as many ranks as wrote
+    it); resumed so, it finishes."""
+    case = membrane_case("time.t_end=0.5", "output.checkpoint_every=20", "output.snapshot_times=[0.0, 0.1, 0.3]")
+    path = write_case(tmp_path, case)
+    out = tmp_path / "out"
+    out.mkdir()
+    full = out / "snapshot_002.npz.tmp.npz"  # where save_snapshot writes before its rename
+    full.symlink_to("/dev/full")
+    failed = run_cli("run", str(path), "-o", str(out), ranks=2)
+    err = failed.stderr
+    assert failed.returncode != 0 and "Traceback" not in err, err
+    with np.load(out / checkpoint.NAME) as z:
+        step = int(z["step"])
+    assert f"its checkpoint of step {step}; make room and continue with --resume {out} (on 2 MPI ranks, as it ran)" \
+        in err, err
+    done = run_cli("run", str(path), "--resume", str(out), ranks=2)
+    assert done.returncode == 0, done.stderr
