@@ -140,27 +140,27 @@ def cmd_run(args):
     return 0
 
 
-# The keys fsi's case dump has gained since it first wrote run records (an older record lacks them).
-KEYS_ADDED = {"ib.max_marker_gap", "ib.sample_spacing", "output.checkpoint_every", "solid.newton_rtol", "solid.params",
-              "time.cfl_limit"}
+# The keys of the first fsi that wrote run records (cd3def7): any record of fsi's has them all.
+FIRST_RECORD_KEYS = frozenset(
+    ["name"] + [f"fluid.{k}" for k in ("n", "length", "dim", "density", "viscosity", "scheme", "threads")]
+    + [f"solid.{k}" for k in ("kind", "shape", "mesh_file", "centre", "radius", "material", "E", "nu", "degree",
+                              "spacing", "interior_spacing", "initial", "compression", "reuse_jacobian",
+                              "stiffness", "semi_axes")]
+    + ["ib.kernel"] + [f"time.{k}" for k in ("t_end", "dt", "safety", "max_steps")]
+    + [f"output.{k}" for k in ("series_every", "snapshot_times", "fields", "progress_seconds")])
 
 
 def _keys(text):
-    """The "section.key" names of a case file's lines (fsi's own layout: a key a line)."""
-    section, keys = "", set()
-    for line in text.splitlines():
-        if line.startswith("["):
-            section = line.strip("[] ") + "."
-        elif " = " in line and not line.startswith("#"):
-            keys.add(section + line.split(" = ", 1)[0].strip())
-    return keys
+    """The keys of a case file's text, "section.key" ("name" at the top)."""
+    return {f"{k}.{sub}" if isinstance(v, dict) else k for k, v in tomllib.loads(text).items()
+            for sub in (v if isinstance(v, dict) else [None])}
 
 
 def _keep_users_case_file(path: Path, out: Path, resume: bool = False):
     """Refuse to run when out/case.toml, where the run writes its case record, is there but not
     one fsi wrote (the record would overwrite it: the user's comments and layout lost), whether
     it is the case file run or another. A record fsi wrote (headed cfg.RECORD_HEADER; an older
-    fsi's, or an untouched ``fsi case``: lines of its own dump, less keys added since), the way
+    fsi's, or an untouched ``fsi case``: lines of its own dump, with every key the first records had), the way
     to resume, may be rewritten."""
     from fsi import config as cfg
     from fsi.errors import ConfigError
@@ -174,9 +174,9 @@ def _keep_users_case_file(path: Path, out: Path, resume: bool = False):
         text = ""
     if text.startswith(cfg.RECORD_HEADER):
         return
-    try:  # an older fsi's record (or an untouched fsi case): its own dump, less the keys added since
+    try:  # an older fsi's record (or an untouched fsi case): lines of its own dump, each key of the first records
         dump = cfg.dumps(cfg.load_case(record))
-        if set(text.splitlines()) <= set(dump.splitlines()) and _keys(dump) - _keys(text) <= KEYS_ADDED:
+        if set(text.splitlines()) <= set(dump.splitlines()) and _keys(text) >= FIRST_RECORD_KEYS:
             return
     except ConfigError:  # not loadable alone: not known to be fsi's, so kept
         pass

@@ -327,13 +327,16 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
         fe.check_material(material, fl.dim, comm)
     spacing = so.spacing * fl.h
     interior = so.interior_spacing * fl.h if so.interior_spacing else None
-    if so.shape == "disk":
-        mesh = fe.disk_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm,
-                            interior_spacing=interior)
-    elif so.shape == "ball":
-        mesh = fe.ball_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm)
-    elif so.shape == "cylinder":
-        mesh = fe.cylinder_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm)
+    builders = {"disk": lambda: fe.disk_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm,
+                                             interior_spacing=interior),
+                "ball": lambda: fe.ball_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm),
+                "cylinder": lambda: fe.cylinder_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm)}
+    if so.shape in builders:
+        try:
+            mesh = builders[so.shape]()
+        except ConfigError as e:  # its spacings, as the case gives them (in h)
+            graded = f", solid.interior_spacing = {so.interior_spacing:g}" if so.interior_spacing else ""
+            raise ConfigError(f"solid.spacing = {so.spacing:g}{graded} (in h = {fl.h:g} cm): {e}") from None
     else:
         margin = cfg.kernel_margin(case)
         try:  # a .geo meshed at spacing
@@ -507,14 +510,16 @@ class Run:
                                f"and stress at a test deformation differ); resume with the one it was run with")
         self.centre = case.solid.centre
         ref = self.structure.reference_positions
-        if fe and self.rank == 0:
+        if fe and self.rank == 0 and not resume:  # (the run it continues said them)
             if case.solid.shape == "mesh":
                 _warn_narrow(case, float(np.min(np.ptp(ref, axis=0))), "narrowest extent (its mesh file's)")
-            moved, size = float(np.max(np.linalg.norm(X0 - ref, axis=1))), float(np.max(np.ptp(ref, axis=0)))
-            if callable(self._initial) and moved > 0.5 * size:  # the built-ins' are a fraction of it
-                log.warning("%s: the initial displacement u(X) moves boundary points by up to %g cm, %.3g times the "
-                            "solid's size (%g cm): u(X) is the displacement x - X of each point X, not its "
-                            "position x", case.name, moved, moved / size, size)
+            size = float(np.max(np.ptp(ref, axis=0)))
+            u = X0 - ref
+            # Positions returned for displacements: u(X) = x, near X itself, so X + u is near 2 X.
+            if callable(self._initial) and np.max(np.linalg.norm(u - ref, axis=1)) < 0.5 * size:
+                log.warning("%s: the initial u(X) is within %g cm of X itself (the solid's size is %g cm), so the "
+                            "solid starts at X + u(X), near 2 X: u(X) is the displacement x - X of each point X, "
+                            "not its position x", case.name, float(np.max(np.linalg.norm(u - ref, axis=1))), size)
         self.pairs = neighbour_pairs(ref)
         coarse = float(np.max(self._gaps(self.structure.reference_positions), initial=0.0)) / self.grid.h
         if case.solid.shape == "mesh" and case.ib.sample_spacing == 0 and coarse > 1:
@@ -617,8 +622,9 @@ class Run:
             python = [k for k, mine, pattern in (("material", self.material, r'"\w+\(.*\)"'),
                                                  ("initial", self._caller_initial, r'"function\(.*\)"'))
                       if mine is None and re.fullmatch(pattern, old.get(f"solid.{k}", ""))]
-            hint = (f"; its {' and '.join(python)} came from Python: run_case(case, DIR, "
-                    f"{', '.join(k + '=...' for k in python)}, resume=True)" if python else "")
+            what = " and ".join({"material": "material", "initial": "initial state"}[k] for k in python)
+            hint = (f"; its {what} came from Python: run_case(case, DIR, {', '.join(k + '=...' for k in python)}, "
+                    f"resume=True)" if python else "")
             raise FsiError(f"--resume {self.out}: the checkpoint is of another case ({said}); resume with the "
                            f"case it was written with (only {RESUMABLE_CHANGES} may change){hint}")
         return mine, st

@@ -845,15 +845,17 @@ def test_a_run_not_executed_frees_its_folder_when_closed(tmp_path):
 
 
 def test_a_study_whose_console_is_gone_finishes_quietly(tmp_path):
-    """A study's stdout closed at once (stderr with it: `fsi study ... | head -0`) still runs
-    its cases and draws, and says nothing of the broken pipe."""
+    """A study's stdout closed at once (`fsi study ... | head -0`) still runs its cases and
+    draws, and says nothing of the broken pipe on stderr."""
     (tmp_path / "a.toml").write_text(fsi_cli("case", "I", "--set", "fluid.n=32", "--set", "time.t_end=1e-5",
                                              "--set", "output.fields=false").stdout)
-    p = subprocess.Popen([sys.executable, "-m", "fsi", "study", "a.toml", "--vary", "solid.E=1e7,2e7", "-o", "st",
-                          "-j", "1"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    p.stdout.close()
-    err = p.stderr.read()
-    assert p.wait(timeout=300) == 0 and "Exception ignored" not in err and "BrokenPipe" not in err, err
+    with open(tmp_path / "err.txt", "w") as errors:
+        p = subprocess.Popen([sys.executable, "-m", "fsi", "study", "a.toml", "--vary", "solid.E=1e7,2e7", "-o", "st",
+                              "-j", "1"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=errors)
+        p.stdout.close()
+        code = p.wait(timeout=300)
+    err = (tmp_path / "err.txt").read_text()
+    assert code == 0 and "Exception ignored" not in err and "BrokenPipe" not in err, err
     assert (tmp_path / "st" / "fig_energy_ratio.png").exists()
 
 

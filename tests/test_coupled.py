@@ -395,12 +395,15 @@ def test_a_mesh_in_other_units_and_positions_for_displacements_are_warned_about(
             "cm): the fluid sees it smeared over the kernel; refine fluid.n (or is the mesh in other units than cm?)"]
         caplog.clear()
         case = collagen_case(n=32, t_end=3e-5)
-        for name, u in (("positions", lambda X: 0.95 * (X - 0.5) + 0.5), ("displacement", lambda X: 0.05 * (0.5 - X))):
+        for name, u in (("positions", lambda X: 0.95 * (X - 0.5) + 0.5), ("displacement", lambda X: 0.05 * (0.5 - X)),
+                        ("stretch", lambda X: np.column_stack([1.1 * (X[:, 0] - 0.5), 0 * X[:, 1]])),
+                        ("shift", lambda X: np.tile([0.21, 0.0], (len(X), 1)))):  # large, but displacements
             with Run(case, tmp_path / name, initial=u):
                 pass
     said = [r.message for r in caplog.records if "u(X)" in r.message]
-    assert len(said) == 1 and said[0].startswith("I: the initial displacement u(X) moves boundary points by up to "), said
-    assert said[0].endswith("cm): u(X) is the displacement x - X of each point X, not its position x"), said
+    assert len(said) == 1 and said[0].startswith("I: the initial u(X) is within 0.01 cm of X itself (the solid's size "
+                                                 "is 0.4"), said
+    assert said[0].endswith("near 2 X: u(X) is the displacement x - X of each point X, not its position x"), said
 
 
 def test_a_users_initial_state_runs_coupled(tmp_path):
@@ -623,8 +626,8 @@ def test_a_material_past_its_domain_at_the_start_is_named_not_blamed_on_the_time
         return -1e6 / 2 * Jm * ufl.ln(1 - (ufl.tr(F.T * F) * J ** (-2 / 3) - 3) / Jm) + 5e6 / 2 * (J - 1) ** 2
 
     case = collagen_case(n=32, t_end=3e-5, initial="ellipse")
-    with pytest.raises(SolidSolveError, match=r"^I: step 0, t = 0, the initial state: the strain energy is nan: psi is "
-                                              r"not finite somewhere in the solid"):
+    with pytest.raises(SolidSolveError, match=r"^I: step 0, t = 0, the initial state: the strain energy is nan: "
+                                              r"material 'gent': psi is not finite somewhere in the solid"):
         run_case(case, tmp_path / "gent", material=gent)
     assert not (tmp_path / "gent" / "series.csv").exists()
 

@@ -976,10 +976,12 @@ def test_a_new_elements_compile_says_nothing(tmp_path):
             "from mpi4py import MPI; from dolfinx.mesh import create_unit_square; from fsi.solid import compat\n"
             "V = compat.function_space(create_unit_square(MPI.COMM_SELF, 1, 1), 'Lagrange', 3, (2,))\n"
             "print(V.dofmap.index_map.size_local)\n")
-    env = dict(os.environ, HOME=str(tmp_path))
+    env = dict(os.environ, HOME=str(tmp_path), XDG_CACHE_HOME=str(tmp_path / "cache"))  # 0.5 reads XDG first
     p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0 and p.stdout.split() == ["16"], p.stderr
     assert "gcc" not in p.stderr and "build_ext" not in p.stderr, p.stderr
+    if not hasattr(fem, "functionspace"):  # 0.5: the element was compiled, into the fresh cache
+        assert any((tmp_path / "cache").rglob("libffcx_elements_*.so")), list((tmp_path / "cache").rglob("*"))
 
 
 def test_a_new_forms_compile_says_nothing(caplog):
@@ -1028,10 +1030,14 @@ def test_a_mesh_that_is_not_triangles_or_tetrahedra_is_refused_by_name(tmp_path)
     pts = np.array([[0.4, 0.5, 0.0], [0.5, 0.5, 0.0], [0.6, 0.5, 0.0]])
     meshio.write(tmp_path / "lines.vtu", meshio.Mesh(pts, [("line", np.array([[0, 1], [1, 2]]))]))
     for name, said in (("quad.msh", "it has quadrilateral cells: fsi's solid takes triangles"),
-                       ("sphere_surface.msh", "it has 2D cells in 3D space: the solid needs cells that fill"),
+                       ("sphere_surface.msh", "it has 2D cells in 3D space: a 3D solid needs tetrahedra (gmsh: "
+                                              "generate(3)), and a 2D one lies in the plane z = 0"),
                        ("lines.vtu", "it has 1D cells in 2D space")):
         with pytest.raises(ConfigError, match=f"^{re.escape(said)}"):
             load_mesh(tmp_path / name, comm=MPI.COMM_SELF)
+    (tmp_path / "points.geo").write_text("Point(1) = {0.4, 0.5, 0, 1};\nPoint(2) = {0.6, 0.5, 0, 1};\n")
+    with pytest.raises(ConfigError, match=r"^it has no cells$"):
+        load_mesh(tmp_path / "points.geo", comm=MPI.COMM_SELF)
     quads = create_unit_square(MPI.COMM_SELF, 2, 2, CellType.quadrilateral)
     with pytest.raises(ConfigError, match=r"^the solid's mesh has quadrilateral cells: fsi's solid takes triangles$"):
         QuasiStaticSolid(quads, NeoHookean(E=1e6, nu=0.3))
@@ -1071,8 +1077,9 @@ def test_a_psi_outside_its_domain_is_named_by_the_energy():
     u[:, 1] = 0.5 * (X[:, 1] - 0.5)
     R = s.solve(u)
     assert np.all(np.isfinite(R)) and np.array_equal(s.boundary_displacement(), u)
-    with pytest.raises(SolidSolveError, match=r"^the strain energy is nan: psi is not finite somewhere in the solid, "
-                                              r"used outside its domain there \(e\.g\. a log"):
+    with pytest.raises(SolidSolveError, match=r"^the strain energy is nan: material 'gent': psi is not finite "
+                                              r"somewhere in the solid, used outside its domain or at a singularity "
+                                              r"there \(e\.g\. a log"):
         s.strain_energy()
 
 
@@ -1090,13 +1097,29 @@ def test_an_unknown_material_that_looks_like_a_file_gets_a_hint():
 
 
 def test_a_mesh_gmsh_leaves_coarse_inside_is_refused():
-    """At spacing 2e-4 on a disk of radius 0.2, gmsh's mesher returns the boundary's own
-    triangulation (8 546 cells, edges 0.3 long, instead of ~7e6): the solid would have been that,
-    silently. Refused, saying so; graded (interior_spacing) the same boundary meshes."""
-    with pytest.raises(ConfigError, match=r"^gmsh failed: its longest edge is 0\.3\d+, \d+ times the spacing 0\.0002 "
-                                          r"asked for: the mesher did not fill the interior"):
-        disk_mesh(radius=0.2, spacing=2e-4, comm=MPI.COMM_SELF)
-    graded = disk_mesh(radius=0.2, spacing=2e-4, interior_spacing=0.01, comm=MPI.COMM_SELF)
+    """gmsh 4.8 meshed a disk of radius 0.2 at spacing 2e-4 as its boundary's triangulation alone
+    (8 546 cells, edges 0.3 long, instead of ~7e6), and the solid would have been that, silently.
+    The builders' size check refuses a mesh whose edges are far longer than asked: here a model
+    meshed at 0.1 checked against 0.01; at its own size it passes."""
+    import gmsh
+
+    from fsi.solid.meshes import _check_sizes
+
+    gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("coarse")
+        gmsh.model.occ.addDisk(0.5, 0.5, 0, 0.2, 0.2)
+        gmsh.model.occ.synchronize()
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.1)
+        gmsh.model.mesh.generate(2)
+        _check_sizes(gmsh, 2, 0.1)
+        with pytest.raises(RuntimeError, match=r"^its longest edge is 0\.\d+, \d+ times the spacing 0\.01 asked for: "
+                                               r"the mesher did not fill the interior"):
+            _check_sizes(gmsh, 2, 0.01)
+    finally:
+        gmsh.finalize()
+    graded = disk_mesh(radius=0.2, spacing=2e-4, interior_spacing=0.01, comm=MPI.COMM_SELF)  # the graded way
     assert graded.topology.index_map(2).size_global > 20000
 
 

@@ -54,9 +54,12 @@ def cell_problem(cell, tdim, gdim):
     ``tdim`` in ``gdim``-D space (None: nothing). The solid fills its region with simplices: a
     quadrilateral's Q1 field has no constant F, which the solver's one-point quadrature and
     its output assume."""
+    if tdim == 2 and gdim == 3:
+        return ("has 2D cells in 3D space: a 3D solid needs tetrahedra (gmsh: generate(3)), and a 2D one lies "
+                "in the plane z = 0")
     if tdim != gdim or tdim not in (2, 3):
         return (f"has {tdim}D cells in {gdim}D space: the solid needs cells that fill its region "
-                f"(triangles in 2D, tetrahedra in 3D; a 3D gmsh model meshed with generate(3))")
+                f"(triangles in 2D, tetrahedra in 3D)")
     if cell not in ("triangle", "tetrahedron"):
         return f"has {cell} cells: fsi's solid takes {'triangles' if tdim == 2 else 'tetrahedra'}"
     return None

@@ -827,9 +827,10 @@ class QuasiStaticSolid:
         stress, and so the solve, may be finite there: Gent's log past its limit)."""
         E = self.comm.allreduce(fem.assemble_scalar(self._energy_form), op=MPI.SUM)
         if not math.isfinite(E):
-            raise SolidSolveError(f"the strain energy is {E}: psi is not finite somewhere in the solid, used "
-                                  f"outside its domain there (e.g. a log or a power of a negative number: Gent's "
-                                  f"ln(1 - (I1 - 3)/Jm) past its limit)")
+            name = getattr(self.material, "name", type(self.material).__name__)
+            raise SolidSolveError(f"the strain energy is {E}: material {name!r}: psi is not finite somewhere in "
+                                  f"the solid, used outside its domain or at a singularity there (e.g. a log or "
+                                  f"a power of a negative number: Gent's ln(1 - (I1 - 3)/Jm) at or past its limit)")
         return E
 
     # The state is everything the next solve's result depends on, as one flat array of this
