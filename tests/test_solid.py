@@ -1167,3 +1167,21 @@ def test_a_reflected_boundary_fails_saying_the_residual_was_never_finite():
                                               r"at its first point \(the predictor's\); worst J = "):
         s.solve(u)
     assert not s.boundary_displacement().any() and abs(s.strain_energy()) <= 1e-6  # round-off on 0.9
+
+
+@pytest.mark.parametrize("vertices, said", [
+    ([(0.3, 0.3), (0.5, 0.5), (0.7, 0.7)], "they enclose no area (all on one line)"),
+    ([(0.3, 0.3), (0.7, 0.7), (0.7, 0.3), (0.3, 0.7)], "edges 0 and 2 (those from vertex 0 and from vertex 2) cross"),
+    ([(0.3, 0.3), (0.7, 0.3), (0.7, 0.5), (0.5, 0.3), (0.3, 0.5)], "edges 0 and 2 (those from vertex 0 and from "
+                                                                   "vertex 2) cross or touch"),
+    ([(0.3, 0.3), (0.7, 0.3), (0.7, 0.3), (0.3, 0.7)], "two consecutive vertices coincide")])
+def test_a_polygon_that_is_not_simple_is_refused_before_gmsh(vertices, said):
+    """Collinear or self-crossing vertices made gmsh abort the whole process; they are named
+    first. A non-convex simple polygon (a notch), either way round, meshes."""
+    with pytest.raises(ConfigError, match=f"^polygon vertices .*: {re.escape(said)}"):
+        polygon_mesh(vertices, 0.05, comm=MPI.COMM_SELF)
+    notch = [(0.3, 0.3), (0.7, 0.3), (0.7, 0.7), (0.5, 0.4), (0.3, 0.7)]
+    for v in (notch, notch[::-1]):
+        m = polygon_mesh(v, 0.05, comm=MPI.COMM_SELF)
+        area = fem.assemble_scalar(compat.form(1.0 * ufl.dx(domain=m.mesh)))
+        assert area == pytest.approx(0.16 - 0.5 * 0.4 * 0.3, rel=1e-12)

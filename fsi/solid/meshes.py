@@ -211,11 +211,39 @@ def disk_mesh(centre=(0.5, 0.5), radius=0.2, spacing=0.01, interior_spacing=None
     return ellipse_mesh(centre, (r, r), spacing, interior_spacing, comm)
 
 
+def _polygon_problem(v):
+    """Why the closed polyline through the vertices v (n, 2) bounds no simple polygon (None: it does)."""
+    n, a, b = len(v), v, np.roll(v, -1, axis=0)  # edge i runs from a[i] to b[i]
+    scale = float(np.ptp(v, axis=0).max())
+    if np.any(np.linalg.norm(b - a, axis=1) <= 1e-12 * scale):
+        return "two consecutive vertices coincide"
+
+    def side(q):  # [i, j]: which side of edge i's line the point q[j] is on (0: on it)
+        e, r = (b - a)[:, None, :], q[None, :, :] - a[:, None, :]
+        return e[..., 0] * r[..., 1] - e[..., 1] * r[..., 0]
+
+    one_side = side(a) * side(b) > 0  # [i, j]: edge j wholly on one side of edge i's line
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    boxes_apart = np.any((lo[:, None, :] > hi[None, :, :]) | (lo[None, :, :] > hi[:, None, :]), axis=2)
+    gap = np.abs(np.arange(n)[:, None] - np.arange(n)[None, :])
+    meet = ~(one_side | one_side.T | boxes_apart) & (gap > 1) & (gap < n - 1)  # not the same or adjacent edges
+    if np.any(meet):
+        i, j = (int(k) for k in np.argwhere(meet)[0])
+        return f"edges {i} and {j} (those from vertex {i} and from vertex {j}) cross or touch"
+    area = 0.5 * float(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
+    if abs(area) <= 1e-12 * scale**2:
+        return "they enclose no area (all on one line)"
+    return None
+
+
 def polygon_mesh(vertices, spacing, comm=None):
     """A 2D polygon (vertices counter-clockwise); edge i (vertex i to i+1) tagged i + 1."""
     v = np.asarray(vertices, dtype=float)
     if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3 or not np.all(np.isfinite(v)):
         raise ConfigError(f"polygon vertices must be >= 3 finite 2D points, got {vertices!r}")
+    problem = _polygon_problem(v)
+    if problem:  # gmsh itself aborts the process on these
+        raise ConfigError(f"polygon vertices {vertices!r}: {problem}; a simple polygon is required")
     h = _positive("spacing", spacing)
 
     def build(gmsh):
