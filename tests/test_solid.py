@@ -1,5 +1,6 @@
 """The hyperelastic solid: derivatives, patch test, reactions, Cook's membrane, MPI, errors."""
 
+import contextlib
 import os
 import re
 import subprocess
@@ -999,34 +1000,42 @@ def test_a_new_forms_compile_says_nothing(caplog):
     assert logging.getLogger().level == logging.WARNING
 
 
-def test_a_mesh_that_is_not_triangles_or_tetrahedra_is_refused_by_name(tmp_path):
-    """Quadrilaterals ran until the output crashed (and one quadrature point is not exact for
-    Q1); a surface mesh of a sphere failed in dolfinx with a bare AssertionError; line cells
-    were blamed on the material. Each is refused, saying what the cells are and what is needed."""
+@contextlib.contextmanager
+def _gmsh_disk(size, recombine=False):
+    """A gmsh session holding a disk of radius 0.2 at (0.5, 0.5), meshed at ``size`` (quadrilaterals
+    with ``recombine``)."""
     import gmsh
-    import meshio
-    from dolfinx.mesh import CellType
 
     gmsh.initialize()
     try:
         gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.model.add("quads")
+        gmsh.model.add("disk")
         gmsh.model.occ.addDisk(0.5, 0.5, 0, 0.2, 0.2)
         gmsh.model.occ.synchronize()
-        gmsh.option.setNumber("Mesh.RecombineAll", 1)
-        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.05)
+        gmsh.option.setNumber("Mesh.RecombineAll", int(recombine))
+        gmsh.option.setNumber("Mesh.MeshSizeMax", size)
         gmsh.model.mesh.generate(2)
+        yield gmsh
+    finally:
+        gmsh.finalize()
+
+
+def test_a_mesh_that_is_not_triangles_or_tetrahedra_is_refused_by_name(tmp_path):
+    """Quadrilaterals ran until the output crashed (and one quadrature point is not exact for
+    Q1); a surface mesh of a sphere failed in dolfinx with a bare AssertionError; line cells
+    were blamed on the material. Each is refused, saying what the cells are and what is needed."""
+    import meshio
+    from dolfinx.mesh import CellType
+
+    with _gmsh_disk(0.05, recombine=True) as gmsh:
         gmsh.write(str(tmp_path / "quad.msh"))
         gmsh.clear()
         gmsh.model.add("surface")
         gmsh.model.occ.addSphere(0.5, 0.5, 0.5, 0.2)
         gmsh.model.occ.synchronize()
         gmsh.option.setNumber("Mesh.RecombineAll", 0)
-        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.1)
         gmsh.model.mesh.generate(2)  # its surface alone: no tetrahedra
         gmsh.write(str(tmp_path / "sphere_surface.msh"))
-    finally:
-        gmsh.finalize()
     pts = np.array([[0.4, 0.5, 0.0], [0.5, 0.5, 0.0], [0.6, 0.5, 0.0]])
     meshio.write(tmp_path / "lines.vtu", meshio.Mesh(pts, [("line", np.array([[0, 1], [1, 2]]))]))
     for name, said in (("quad.msh", "it has quadrilateral cells: fsi's solid takes triangles"),
@@ -1101,24 +1110,13 @@ def test_a_mesh_gmsh_leaves_coarse_inside_is_refused():
     (8 546 cells, edges 0.3 long, instead of ~7e6), and the solid would have been that, silently.
     The builders' size check refuses a mesh whose edges are far longer than asked: here a model
     meshed at 0.1 checked against 0.01; at its own size it passes."""
-    import gmsh
-
     from fsi.solid.meshes import _check_sizes
 
-    gmsh.initialize()
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.model.add("coarse")
-        gmsh.model.occ.addDisk(0.5, 0.5, 0, 0.2, 0.2)
-        gmsh.model.occ.synchronize()
-        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.1)
-        gmsh.model.mesh.generate(2)
+    with _gmsh_disk(0.1) as gmsh:
         _check_sizes(gmsh, 2, 0.1)
         with pytest.raises(RuntimeError, match=r"^its longest edge is 0\.\d+, \d+ times the spacing 0\.01 asked for: "
                                                r"the mesher did not fill the interior"):
             _check_sizes(gmsh, 2, 0.01)
-    finally:
-        gmsh.finalize()
     graded = disk_mesh(radius=0.2, spacing=2e-4, interior_spacing=0.01, comm=MPI.COMM_SELF)  # the graded way
     assert graded.topology.index_map(2).size_global > 20000
 
