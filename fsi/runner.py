@@ -339,10 +339,8 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
             raise ConfigError(f"solid.spacing = {so.spacing:g}{graded} (in h = {fl.h:g} cm): {e}") from None
     else:
         margin = cfg.kernel_margin(case)
-        try:  # a .geo meshed at spacing
-            mesh = fe.load_mesh(so.mesh_file, comm=comm, spacing=spacing, box=(margin, fl.length - margin, fl.dim))
-        except ConfigError as e:
-            raise ConfigError(f"solid.mesh_file = {so.mesh_file!r}: {e}") from None
+        mesh = fe.load_mesh(so.mesh_file, comm=comm, spacing=spacing, box=(margin, fl.length - margin, fl.dim),
+                            name=f"solid.mesh_file = {so.mesh_file!r}")  # a .geo meshed at spacing
     solid = fe.QuasiStaticSolid(mesh, material, degree=so.degree, reuse_jacobian=so.reuse_jacobian,
                                 rtol=so.newton_rtol)
     if own and comm.rank == 0:

@@ -1042,11 +1042,13 @@ def test_a_mesh_that_is_not_triangles_or_tetrahedra_is_refused_by_name(tmp_path)
                        ("sphere_surface.msh", "it has 2D cells in 3D space: a 3D solid needs tetrahedra (gmsh: "
                                               "generate(3)), and a 2D one lies in the plane z = 0"),
                        ("lines.vtu", "it has 1D cells in 2D space")):
-        with pytest.raises(ConfigError, match=f"^{re.escape(said)}"):
+        with pytest.raises(ConfigError, match=f"^mesh {re.escape(str(tmp_path / name))}: {re.escape(said)}"):
             load_mesh(tmp_path / name, comm=MPI.COMM_SELF)
     (tmp_path / "points.geo").write_text("Point(1) = {0.4, 0.5, 0, 1};\nPoint(2) = {0.6, 0.5, 0, 1};\n")
-    with pytest.raises(ConfigError, match=r"^it has no cells$"):
+    with pytest.raises(ConfigError, match=r"^mesh .*points\.geo: it has no cells$"):
         load_mesh(tmp_path / "points.geo", comm=MPI.COMM_SELF)
+    with pytest.raises(ConfigError, match=r"^mine: no such file$"):
+        load_mesh(tmp_path / "none.msh", comm=MPI.COMM_SELF, name="mine")
     quads = create_unit_square(MPI.COMM_SELF, 2, 2, CellType.quadrilateral)
     with pytest.raises(ConfigError, match=r"^the solid's mesh has quadrilateral cells: fsi's solid takes triangles$"):
         QuasiStaticSolid(quads, NeoHookean(E=1e6, nu=0.3))

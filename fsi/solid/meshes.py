@@ -324,7 +324,7 @@ def _within(gmsh, box):
                        f"less the kernel's margin): place it in the box, in the case's units (cm)")
 
 
-def load_mesh(path, comm=None, gdim=None, spacing=None, box=None):
+def load_mesh(path, comm=None, gdim=None, spacing=None, box=None, name=None):
     """A mesh from a file: gmsh ``.msh`` (physical groups become tags), a gmsh ``.geo``
     (meshed here; with ``spacing``, uniformly at that size, its own point sizes overridden:
     gmsh caps point sizes at the model's bounding-box diagonal, so a scale factor on them
@@ -334,12 +334,14 @@ def load_mesh(path, comm=None, gdim=None, spacing=None, box=None):
     ``gdim`` defaults to 2 when every node has z = 0, else 3. ``box = (lo, hi, dim)``: the
     geometry must be of dimension dim and lie in [lo, hi]^dim, checked before a .geo is meshed
     (a geometry in metres meshed at a cm-box's spacing would take minutes and gigabytes).
+    ``name``: what its errors call the file (default "mesh PATH"; a case's "solid.mesh_file = ...").
     """
     path = os.fspath(path)
+    name = name or f"mesh {path}"
     comm = MPI.COMM_WORLD if comm is None else comm
     ext = os.path.splitext(path)[1].lower()
     if comm.rank == 0:
-        error = None if os.path.isfile(path) else f"mesh file not found: {path}"
+        error = None if os.path.isfile(path) else f"{name}: no such file"
     else:
         error = None
     error = comm.bcast(error, root=0)
@@ -393,9 +395,9 @@ def load_mesh(path, comm=None, gdim=None, spacing=None, box=None):
                 build(gmsh)
                 error = None
             except _Outside as e:
-                error = str(e)
+                error = f"{name}: {e}"
             except Exception as e:  # noqa: BLE001
-                error = f"could not read mesh {path}: {e}"
+                error = f"{name}: could not read it: {e}"
             comm.bcast((error, gdim), root=0)
             if error:
                 raise ConfigError(error)
