@@ -964,6 +964,7 @@ class Run:
             t, r = d["t"], d["energy_ratio"]
             summary = {
                 "name": self.case.name, "n": fl.n, "dt": self.dt, "steps": s.step_index, "markers": len(s.X),
+                "dt_since_step": self._dt_since[0],  # 0; or where a resume changed dt: the earlier steps took another
                 "E0": self.E0, "period": oscillation_period(t, d["shape"]),
                 "ratio_028ms": float(np.interp(0.28e-3, t, r)) if t[-1] >= 0.28e-3 else math.nan,
                 "ratio_end": float(r[-1]),

@@ -406,7 +406,7 @@ def test_a_resume_takes_another_dt(tmp_path):
     as if all had taken it."""
     first = 0.6 * stable_dt(membrane_case())
     out, k = tmp_path / "out", 7
-    run_case(membrane_case(f"time.max_steps={k}", "time.t_end=1.0"), out)
+    first_summary = run_case(membrane_case(f"time.max_steps={k}", "time.t_end=1.0"), out)
     record, dt = out / "case.toml", first / 2
     more = run_case(cfg.load_case(record, [f"time.dt={dt!r}", f"time.max_steps={k + 20}"]), out, resume=True)
     t = read_series(out / "series.csv")["t"]
@@ -423,6 +423,14 @@ def test_a_resume_takes_another_dt(tmp_path):
     done = run_case(cfg.load_case(record, [f"time.dt={dt / 3!r}"]), out, resume=True)  # at its end already
     assert done["steps"] == k + 31 and done["dt"] == dt  # the dt its steps took
     assert cfg.load_case(record).time.dt == dt  # its record too
+    # The summary table marks the dt as the one from step k on (not the whole run's).
+    from fsi.studies.batch import summary_table
+
+    assert done["dt_since_step"] == k and first_summary["dt_since_step"] == 0
+    table = summary_table([first_summary, done]).splitlines()
+    assert f"{dt:>10.3e}*" in table[3] and f"{first:>10.3e} " in table[2], table
+    assert table[-1] == f"dt *: {done['name']} took this dt from step {k} on (a resume changed it; the steps before " \
+                        f"took another)", table
 
 
 def test_guard_non_finite(tmp_path):

@@ -236,11 +236,16 @@ def summary_table(summaries: list[dict], labels: dict[str, str] | None = None) -
     for s in summaries:
         period = f"{s['period'] * 1e3:>13.4f}" if math.isfinite(s["period"]) else f"{'-':>13}"
         early = f"{s['ratio_028ms']:>13.4f}" if math.isfinite(s["ratio_028ms"]) else f"{'-':>13}"
-        rows.append(f"{labels.get(s['name'], s['name']):<{width}}{s['n']:>5}{s['dt']:>11.3e}{s['steps']:>7}"
+        changed = "*" if s.get("dt_since_step") else " "  # (an older fsi's summary has no dt_since_step)
+        rows.append(f"{labels.get(s['name'], s['name']):<{width}}{s['n']:>5}{s['dt']:>10.3e}{changed}{s['steps']:>7}"
                     f"{period}{early}{s['ratio_end']:>10.4f}"
                     f"{s['area_drift_end'] * 100:>11.3f}%{s['wall_seconds']:>10.1f}")
     if any(not math.isfinite(s["period"]) for s in summaries):
         rows.append("period -: the run holds under two periods of the shape oscillation (t_end too short)")
     if any(not math.isfinite(s["ratio_028ms"]) for s in summaries):
         rows.append("E/E0 0.28ms -: the run ends before 0.28 ms")
+    for s in summaries:
+        if s.get("dt_since_step"):
+            rows.append(f"dt *: {labels.get(s['name'], s['name'])} took this dt from step {s['dt_since_step']} on "
+                        f"(a resume changed it; the steps before took another)")
     return "\n".join(rows)
