@@ -193,7 +193,8 @@ class SolidConfig(_Section):
     """The immersed structure: an FE hyperelastic body (``kind = "fe"``) or a spring membrane.
 
     ``spacing`` is the boundary (marker) spacing in units of the grid spacing h;
-    ``interior_spacing`` (also in h, 0 for a uniform mesh) grades the FE mesh inwards.
+    ``interior_spacing`` (also in h, 0 for a uniform mesh) grades the disk's mesh inwards. A
+    cylinder (3D) of ``radius`` has its axis along x3 and ``length`` (cm), centred at ``centre``.
     ``initial`` picks the pre-deformation: the seed's ("seed", lambda = -compression only where
     |X2 - c2|/r >= 1/sqrt 2), the smooth ellipse ("ellipse", lambda everywhere), a uniform
     compression ("uniform", u = -compression (X - c)), none, or a function u(X) of your own
@@ -219,6 +220,7 @@ class SolidConfig(_Section):
     mesh_file: str = ""
     centre: tuple[float, ...] = (0.5, 0.5)
     radius: float = 0.2
+    length: float = 0.5
     material: str = "neo-hookean"
     E: float = 2.138e7
     nu: float = 0.27
@@ -244,6 +246,11 @@ class SolidConfig(_Section):
                "an existing file is required (a relative path is from the current folder)")
         _check(len(self.centre) in (2, 3), s, "centre", self.centre, "2 or 3 coordinates are required")
         _check(self.radius > 0, s, "radius", self.radius, "a positive radius (cm) is required")
+        _check(self.length > 0, s, "length", self.length, "a positive length (cm) is required")
+        _check(self.shape == "cylinder" or self.length == SolidConfig.length, s, "length", self.length,
+               f'the cylinder\'s length (along x3): solid.shape = "cylinder" only (this solid is a {self.shape})')
+        _check(not self.interior_spacing or self.shape == "disk", s, "interior_spacing", self.interior_spacing,
+               f'the disk\'s graded interior: solid.shape = "disk" only (a {self.shape} is meshed uniformly)')
         _check(self.material in MATERIALS or is_reference(self.material), s, "material", self.material,
                f"one of {tuple(MATERIALS)}, or your own as 'file.py:name' (a function psi(F) or a Material there)")
         _check(self.E > 0, s, "E", self.E, "a positive Young's modulus (dyn/cm^2) is required")
@@ -390,14 +397,17 @@ class Case:
             shapes = ("disk", "mesh") if fl.dim == 2 else ("ball", "cylinder", "mesh")
             _check(so.shape in shapes, "solid", "shape", so.shape, f"one of {shapes} in {fl.dim}D")
             extent = so.radius
+        if so.shape == "cylinder" and so.length / 2 > extent:  # along x3, its half-length decides
+            extent = so.length / 2
         kernel = _KERNEL_REGISTRY[self.ib.kernel]
         _check(fl.scheme == "staggered" or not kernel.staggered_only, "ib", "kernel", self.ib.kernel,
                f'a composite B-spline kernel needs fluid.scheme = "staggered"; with "{fl.scheme}" use one of '
                f"{tuple(k for k, v in _KERNEL_REGISTRY.items() if not v.staggered_only)}")
         margin = kernel_margin(self)
-        size = ("semi_axes", so.semi_axes) if so.kind == "membrane" else ("radius", so.radius)
+        size = (("semi_axes", so.semi_axes) if so.kind == "membrane" else
+                ("length", so.length) if so.shape == "cylinder" and so.length / 2 > so.radius else ("radius", so.radius))
         # What sets each term, named: a centre is blamed only where some centre would do.
-        reach = (f"the solid ({extent:g} cm from its centre: solid.{size[0]}) plus the "
+        reach = (f"the solid ({extent:g} cm from its centre: solid.{size[0]}{' / 2' * (size[0] == 'length')}) plus the "
                  f"{self.ib.kernel} kernel's margin of {margin:g} cm ({kernel.width / 2 + 1:g} h, h = fluid.length / "
                  f"fluid.n = {fl.length:g} / {fl.n})")
         if 2 * (extent + margin) > fl.length:  # the three that decide it, named together
@@ -406,9 +416,13 @@ class Case:
                 f"in the box: {reach} on each side is {2 * (extent + margin):g} cm, wider than the box: it fits at no "
                 f"solid.centre; give a smaller solid.{size[0]}, a larger fluid.length, or a larger fluid.n (a "
                 f"thinner margin)")
-        lo, hi = extent + margin, fl.length - extent - margin
-        _check(all(lo <= c <= hi for c in so.centre), "solid", "centre", so.centre,
-               f"each coordinate must be in [{lo:g}, {hi:g}] cm: {reach} must lie inside the box [0, {fl.length:g}]")
+        # Per axis: a cylinder reaches its radius across x1, x2 and its half-length along x3.
+        reaches = [so.radius, so.radius, so.length / 2] if so.shape == "cylinder" else [extent] * fl.dim
+        spans = [(e + margin, fl.length - e - margin) for e in reaches]
+        where = ("in " + ", ".join(f"[{lo:g}, {hi:g}]" for lo, hi in spans) + " cm for x1, x2, x3 in turn"
+                 if len(set(spans)) > 1 else f"in [{spans[0][0]:g}, {spans[0][1]:g}] cm")
+        _check(all(lo <= c <= hi for c, (lo, hi) in zip(so.centre, spans)), "solid", "centre", so.centre,
+               f"each coordinate must be {where}: {reach} must lie inside the box [0, {fl.length:g}]")
 
     def replace(self, **sections) -> "Case":
         return dataclasses.replace(self, **sections)

@@ -145,8 +145,8 @@ def memory_estimate(case: cfg.Case) -> tuple[float, float, float]:
             bulk, skin = math.pi * r**2, 2 * math.pi * r
         elif so.shape == "ball":
             bulk, skin = 4 / 3 * math.pi * r**3, 4 * math.pi * r**2
-        else:  # fsi.solid.cylinder_mesh's: length 1
-            bulk, skin = math.pi * r**2, 2 * math.pi * r * (1 + r)
+        else:  # the cylinder, along x3
+            bulk, skin = math.pi * r**2 * so.length, 2 * math.pi * r * (so.length + r)
         # The band where the grading leaves the boundary's spacing: about `inner` deep.
         nodes = (1.15 if d == 2 else 1.06) * (bulk / inner**d + skin * (inner - edge) / edge**d)
         solid = 5.5e3 * nodes if d == 2 else 21e3 * nodes * (nodes / 9300) ** (1 / 3)
@@ -330,7 +330,8 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
     builders = {"disk": lambda: fe.disk_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm,
                                              interior_spacing=interior),
                 "ball": lambda: fe.ball_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm),
-                "cylinder": lambda: fe.cylinder_mesh(centre=so.centre, radius=so.radius, spacing=spacing, comm=comm)}
+                "cylinder": lambda: fe.cylinder_mesh(centre=so.centre, radius=so.radius, length=so.length,
+                                                     spacing=spacing, comm=comm)}
     if so.shape in builders:
         try:
             mesh = builders[so.shape]()

@@ -5,6 +5,7 @@ import math
 import os
 import re
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -341,3 +342,35 @@ def test_a_solid_that_just_fits_the_box_is_taken():
     """A disk whose radius is the box's half less the kernel's margin fits at the centre."""
     margin = cfg.kernel_margin(cfg.Case())
     assert cfg.case_from_dict({"solid": {"radius": 0.5 - margin}}).solid.radius == 0.5 - margin
+
+
+def test_a_cylinder_has_its_own_length_which_must_fit(tmp_path):
+    """The cylinder was always 1 cm long along x3, whatever the box: in the default box its end
+    faces met across the periodic boundary, in a smaller one it overlapped its own image, and no
+    check saw it. solid.length sets it (along x3, centred), checked against the box per axis;
+    it and solid.interior_spacing (the disk's grading) are refused for other shapes."""
+    from fsi.runner import build_structure
+
+    small = {"fluid": {"dim": 3, "length": 0.5, "n": 16}, "solid": {"shape": "cylinder", "centre": [0.25] * 3,
+                                                                  "radius": 0.05}}
+    with pytest.raises(ConfigError, match=r"^solid\.length = 0\.5, fluid\.n = 16, fluid\.length = 0\.5: the solid does "
+                                          r"not fit in the box: the solid \(0\.25 cm from its centre: solid\.length / 2\)"):
+        cfg.case_from_dict(small)
+    with pytest.raises(ConfigError, match=r"^solid\.centre = \(0\.5, 0\.5, 0\.2\) is invalid: each coordinate must be in "
+                                          r"\[0\.123438, 0\.876563\], \[0\.123438, 0\.876563\], \[0\.273438, 0\.726562\] "
+                                          r"cm for x1, x2, x3 in turn"):
+        cfg.case_from_dict({"fluid": {"dim": 3}, "solid": {"shape": "cylinder", "centre": [0.5, 0.5, 0.2],
+                                                           "radius": 0.1}})
+    off = cfg.case_from_dict({"fluid": {"dim": 3}, "solid": {"shape": "cylinder", "centre": [0.2, 0.5, 0.5],
+                                                             "radius": 0.1}})  # off-centre across the axis: fits
+    assert off.solid.length == 0.5
+    for key, value, said in (("length", 0.3, "the cylinder's length (along x3): solid.shape = \"cylinder\" only"),
+                             ("interior_spacing", 2.0, "the disk's graded interior: solid.shape = \"disk\" only")):
+        with pytest.raises(ConfigError, match=f"^solid\\.{key} = {value} is invalid: {re.escape(said)}"):
+            cfg.case_from_dict({"fluid": {"dim": 3}, "solid": {"shape": "ball", "centre": [0.5] * 3, key: value}})
+    short = cfg.case_from_dict({"fluid": {"dim": 3, "n": 16}, "solid": {"shape": "cylinder", "centre": [0.5] * 3,
+                                                                         "radius": 0.15, "length": 0.3,
+                                                                         "spacing": 1.0, "initial": "none"}})
+    structure, X = build_structure(short)
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    assert np.allclose(lo, [0.35, 0.35, 0.35], atol=1e-12) and np.allclose(hi, [0.65, 0.65, 0.65], atol=1e-12)
