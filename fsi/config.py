@@ -286,7 +286,11 @@ class SolidConfig(_Section):
                "a tolerance in (0, 1): Newton stops when the interior residual is below it times the reaction")
         _check(self.stiffness > 0, s, "stiffness", self.stiffness, "a positive spring stiffness is required")
         _check(len(self.semi_axes) == 2 and min(self.semi_axes) > 0, s, "semi_axes", self.semi_axes,
-               "two positive semi-axes are required")
+               "two positive semi-axes are required (the spring membrane's ellipse, 2D)")
+        for key in ("semi_axes", "stiffness"):  # the membrane's own: an FE solid would ignore them
+            _check(self.kind == "membrane" or getattr(self, key) == getattr(SolidConfig, key), s, key,
+                   getattr(self, key), f'the spring membrane\'s: solid.kind = "membrane" only (an FE solid\'s '
+                                       f'shape is solid.shape, solid.radius and solid.length)')
 
 
 @dataclass(frozen=True)

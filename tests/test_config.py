@@ -374,3 +374,14 @@ def test_a_cylinder_has_its_own_length_which_must_fit(tmp_path):
     structure, X = build_structure(short)
     lo, hi = X.min(axis=0), X.max(axis=0)
     assert np.allclose(lo, [0.35, 0.35, 0.35], atol=1e-12) and np.allclose(hi, [0.65, 0.65, 0.65], atol=1e-12)
+
+
+def test_the_membranes_keys_are_refused_for_an_fe_solid():
+    """solid.semi_axes (or solid.stiffness) on an FE ball ran and was ignored: a user meaning an
+    ellipsoid got a sphere. They are the spring membrane's, and said so."""
+    for key, value in (("semi_axes", [0.25, 0.15]), ("stiffness", 2.0)):
+        with pytest.raises(ConfigError, match=rf"^solid\.{key} = .* is invalid: the spring membrane's: solid\.kind = "
+                                              r'"membrane" only \(an FE solid\'s shape is solid\.shape, solid\.radius '
+                                              r"and solid\.length\)$"):
+            cfg.case_from_dict({"fluid": {"dim": 3}, "solid": {"shape": "ball", "centre": [0.5] * 3, key: value}})
+    assert cfg.case_from_dict({"solid": {"kind": "membrane", "semi_axes": [0.3, 0.2], "stiffness": 2.0}}).solid.stiffness == 2.0
