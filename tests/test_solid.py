@@ -1185,3 +1185,15 @@ def test_a_polygon_that_is_not_simple_is_refused_before_gmsh(vertices, said):
         m = polygon_mesh(v, 0.05, comm=MPI.COMM_SELF)
         area = fem.assemble_scalar(compat.form(1.0 * ufl.dx(domain=m.mesh)))
         assert area == pytest.approx(0.16 - 0.5 * 0.4 * 0.3, rel=1e-12)
+
+
+def test_a_curved_mesh_is_refused(tmp_path):
+    """A second-order gmsh mesh was read with a curved (degree-2) geometry under the P1
+    displacement: a uniform compression's energy came out 1.2% off its closed form (3D ball). It
+    is refused, naming the order."""
+    with _gmsh_disk(0.1) as gmsh:
+        gmsh.model.mesh.setOrder(2)
+        gmsh.write(str(tmp_path / "curved.msh"))
+    with pytest.raises(ConfigError, match=r"^the solid's mesh has curved cells \(a degree-2 geometry, e\.g\. gmsh's "
+                                          r"Mesh\.ElementOrder = 2\): fsi's solid takes straight-sided ones"):
+        QuasiStaticSolid(load_mesh(tmp_path / "curved.msh", comm=MPI.COMM_SELF), NeoHookean(E=1e6, nu=0.3))

@@ -46,6 +46,10 @@ def as_solid_mesh(mesh):
     problem = cell_problem(mesh.mesh.topology.cell_type.name, mesh.mesh.topology.dim, mesh.mesh.geometry.dim)
     if problem:
         raise ConfigError(f"the solid's mesh {problem}")
+    order = mesh.mesh.geometry.cmap.degree
+    if order != 1:  # under a P1 displacement its curved cells fail the patch test (1.2% off, measured)
+        raise ConfigError(f"the solid's mesh has curved cells (a degree-{order} geometry, e.g. gmsh's "
+                          f"Mesh.ElementOrder = {order}): fsi's solid takes straight-sided ones (order 1)")
     return mesh
 
 
