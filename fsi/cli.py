@@ -152,8 +152,10 @@ FIRST_RECORD_KEYS = frozenset(
 
 def _keys(text):
     """The keys of a case file's text, "section.key" ("name" at the top)."""
-    return {f"{k}.{sub}" if isinstance(v, dict) else k for k, v in tomllib.loads(text).items()
-            for sub in (v if isinstance(v, dict) else [None])}
+    keys = set()
+    for k, v in tomllib.loads(text).items():
+        keys |= {f"{k}.{sub}" for sub in v} if isinstance(v, dict) else {k}
+    return keys
 
 
 def _keep_users_case_file(path: Path, out: Path, resume: bool = False):

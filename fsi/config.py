@@ -396,20 +396,19 @@ class Case:
         _check(len(so.centre) == fl.dim, "solid", "centre", so.centre, f"{fl.dim} coordinates (fluid.dim) required")
         if so.kind == "membrane":
             _check(fl.dim == 2, "fluid", "dim", fl.dim, "the spring membrane is 2D only")
-            extent = max(so.semi_axes)
+            reaches, size = [max(so.semi_axes)] * 2, ("semi_axes", so.semi_axes)
         else:
             shapes = ("disk", "mesh") if fl.dim == 2 else ("ball", "cylinder", "mesh")
             _check(so.shape in shapes, "solid", "shape", so.shape, f"one of {shapes} in {fl.dim}D")
-            extent = so.radius
-        if so.shape == "cylinder" and so.length / 2 > extent:  # along x3, its half-length decides
-            extent = so.length / 2
+            # Per axis: a cylinder reaches its radius across x1, x2 and its half-length along x3.
+            reaches = [so.radius, so.radius, so.length / 2] if so.shape == "cylinder" else [so.radius] * fl.dim
+            size = ("length", so.length) if reaches[-1] > so.radius else ("radius", so.radius)
+        extent = max(reaches)
         kernel = _KERNEL_REGISTRY[self.ib.kernel]
         _check(fl.scheme == "staggered" or not kernel.staggered_only, "ib", "kernel", self.ib.kernel,
                f'a composite B-spline kernel needs fluid.scheme = "staggered"; with "{fl.scheme}" use one of '
                f"{tuple(k for k, v in _KERNEL_REGISTRY.items() if not v.staggered_only)}")
         margin = kernel_margin(self)
-        size = (("semi_axes", so.semi_axes) if so.kind == "membrane" else
-                ("length", so.length) if so.shape == "cylinder" and so.length / 2 > so.radius else ("radius", so.radius))
         # What sets each term, named: a centre is blamed only where some centre would do.
         reach = (f"the solid ({extent:g} cm from its centre: solid.{size[0]}{' / 2' * (size[0] == 'length')}) plus the "
                  f"{self.ib.kernel} kernel's margin of {margin:g} cm ({kernel.width / 2 + 1:g} h, h = fluid.length / "
@@ -420,8 +419,6 @@ class Case:
                 f"in the box: {reach} on each side is {2 * (extent + margin):g} cm, wider than the box: it fits at no "
                 f"solid.centre; give a smaller solid.{size[0]}, a larger fluid.length, or a larger fluid.n (a "
                 f"thinner margin)")
-        # Per axis: a cylinder reaches its radius across x1, x2 and its half-length along x3.
-        reaches = [so.radius, so.radius, so.length / 2] if so.shape == "cylinder" else [extent] * fl.dim
         spans = [(e + margin, fl.length - e - margin) for e in reaches]
         where = ("in " + ", ".join(f"[{lo:g}, {hi:g}]" for lo, hi in spans) + " cm for x1, x2, x3 in turn"
                  if len(set(spans)) > 1 else f"in [{spans[0][0]:g}, {spans[0][1]:g}] cm")

@@ -512,15 +512,15 @@ class Run:
         if fe and self.rank == 0 and not resume:  # (the run it continues said them)
             if case.solid.shape == "mesh":
                 _warn_narrow(case, float(np.min(np.ptp(ref, axis=0))), "narrowest extent (its mesh file's)")
-            size = float(np.max(np.ptp(ref, axis=0)))
-            u = X0 - ref
             # Positions returned for displacements: u(X) = x, near X itself, so X + u is near 2 X.
-            if callable(self._initial) and np.max(np.linalg.norm(u - ref, axis=1)) < 0.5 * size:
+            near = float(np.max(np.linalg.norm(X0 - 2 * ref, axis=1))) if callable(self._initial) else math.inf
+            size = float(np.max(np.ptp(ref, axis=0)))
+            if near < 0.5 * size:
                 log.warning("%s: the initial u(X) is within %g cm of X itself (the solid's size is %g cm), so the "
                             "solid starts at X + u(X), near 2 X: u(X) is the displacement x - X of each point X, "
-                            "not its position x", case.name, float(np.max(np.linalg.norm(u - ref, axis=1))), size)
+                            "not its position x", case.name, near, size)
         self.pairs = neighbour_pairs(ref)
-        coarse = float(np.max(self._gaps(self.structure.reference_positions), initial=0.0)) / self.grid.h
+        coarse = float(np.max(self._gaps(ref), initial=0.0)) / self.grid.h
         if case.solid.shape == "mesh" and case.ib.sample_spacing == 0 and coarse > 1:
             raise ConfigError(f"solid.mesh_file = {case.solid.mesh_file!r}: its boundary nodes lie up to "
                               f"{coarse:.3g} h apart, and ib.sample_spacing = 0 adds no points between them: "
