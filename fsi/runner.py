@@ -32,7 +32,7 @@ from fsi.errors import (EXIT_STATUS, ConfigError, FsiError, InstabilityError, In
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import (PVDCollection, SeriesWriter, lock_folder, make_folder, oscillation_period, read_series,
                     save_snapshot, unlock_folder, write_curve, write_vti)
-from fsi.structures import FESolid, SpringMembrane, enclosed_area, enclosed_volume, initial_displacement
+from fsi.structures import FESolid, SpringMembrane, enclosed_measure, initial_displacement
 from fsi.user_code import is_reference
 
 log = logging.getLogger("fsi")
@@ -364,9 +364,10 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
     return structure, X_ref + u
 
 
-def shape_mode(X, centre) -> float:
-    """The boundary's quadrupole (second shape mode): 0 for a circle, >0 squeezed along x2."""
-    d = X - np.asarray(centre)
+def shape_mode(X) -> float:
+    """The boundary's quadrupole (second shape mode) about the markers' mean: 0 for a circle,
+    >0 squeezed along x2."""
+    d = X - X.mean(axis=0)
     return float(np.sum(d[:, 0] ** 2 - d[:, 1] ** 2) / np.sum(d * d))
 
 
@@ -507,7 +508,6 @@ class Run:
                                          and np.allclose(then, self.fingerprint, rtol=1e-12, atol=0, equal_nan=True)):
                 raise FsiError(f"--resume {self.out}: the checkpoint was written with another material (its psi "
                                f"and stress at a test deformation differ); resume with the one it was run with")
-        self.centre = case.solid.centre
         ref = self.structure.reference_positions
         if fe and self.rank == 0 and not resume:  # (the run it continues said them)
             if case.solid.shape == "mesh":
@@ -559,8 +559,6 @@ class Run:
             log.warning("%s: %s %s (%s)", case.name, petsc_options.UNUSED, " ".join(unread),
                         "misspelt, or for a solver type not in use" if fe else
                         "they are for the FE solid's Newton solver; this solid is a membrane")
-        # In 3D the enclosed volume, from the boundary's triangles (P1; none above: NaN).
-        self._triangles = (self.structure.solid.boundary_facets if fe and fl.dim == 3 else None)
         self.A0 = self._enclosed(X0)
         try:
             self.E0 = self.structure.energy()
@@ -770,7 +768,7 @@ class Run:
                 "kinetic_energy": kin, "dissipated": dissipated,
                 "budget_error": (E + kin + dissipated - E0) / E0 if E0 > 0 else math.nan,
                 "area": area, "area_drift": (area - A0) / A0, "max_speed": speed,
-                "shape": shape_mode(X, self.centre), "marker_gap": float(np.max(self._gaps(X))) / self.grid.h,
+                "shape": shape_mode(X), "marker_gap": float(np.max(self._gaps(X))) / self.grid.h,
                 "newton_iterations": iters, "power_structure": p_s,
                 "power_fluid": p_f}
 
@@ -847,11 +845,8 @@ class Run:
                            f"if the boundary is being torn")
 
     def _enclosed(self, X):
-        """The series' area: enclosed by the boundary in 2D, its volume in 3D (NaN without
-        triangles: a P2 solid's boundary)."""
-        if self.case.fluid.dim == 2:
-            return enclosed_area(X, self.centre)
-        return enclosed_volume(X, self._triangles, self.centre) if self._triangles is not None else math.nan
+        """The series' area: enclosed by the boundary in 2D, its volume in 3D."""
+        return enclosed_measure(X, self.structure.enclosing)
 
     def _gaps(self, X):
         return np.linalg.norm(X[self.pairs[:, 0]] - X[self.pairs[:, 1]], axis=1)

@@ -4,7 +4,8 @@ A structure has ``reference_positions`` (M, dim), ``forces(X)`` -> (M, dim): the
 the surroundings (the fluid) exert on the structure to hold it at X (so the fluid receives
 their opposite), and ``energy()``: its stored energy at the last X. Two ship: the FE solid
 (:class:`FESolid`, seed section 2.2) and a closed curve of springs (:class:`SpringMembrane`,
-the classic IB membrane).
+the classic IB membrane); theirs also tell what they enclose (``enclosing``: the boundary as
+outward simplices of markers, for :func:`enclosed_measure`).
 """
 
 from __future__ import annotations
@@ -38,6 +39,11 @@ class SpringMembrane:
         self.stiffness = float(stiffness)
         self.ds = 2 * math.pi / len(X0)
         self._energy = self._compute_energy(X0)
+        # The curve's segments, turned so that they enclose a positive area (none in 3D).
+        a = np.arange(len(X0))
+        segments = np.column_stack([a, np.roll(a, -1)])
+        self.enclosing = (None if X0.shape[1] != 2 else
+                          segments if enclosed_measure(X0, segments) >= 0 else segments[:, ::-1].copy())
 
     @classmethod
     def ellipse(cls, centre, semi_axes, markers, stiffness):
@@ -82,6 +88,7 @@ class FESolid:
         self.solid = solid
         self.reference_positions = np.asarray(solid.boundary_points, dtype=float)
         self.facets = solid.boundary_facets  # the bridge samples the long ones (fsi.ib.sampling)
+        self.enclosing = solid.enclosing_simplices  # what the boundary encloses (enclosed_measure)
 
     def forces(self, X: np.ndarray) -> np.ndarray:
         return self.solid.solve(X - self.reference_positions)
@@ -145,23 +152,15 @@ def _users_displacement(X, fn):
     return u
 
 
-def enclosed_area(X: np.ndarray, centre) -> float:
-    """Area enclosed by boundary points X (2D), ordered by angle about ``centre``.
-
-    The FE boundary dofs come in mesh order, so sort by angle first: valid while the boundary
-    stays star-shaped about the centre (it does for these near-circular bodies).
-    """
-    d = X - np.asarray(centre)
-    order = np.argsort(np.arctan2(d[:, 1], d[:, 0]))
-    x, y = X[order, 0], X[order, 1]
-    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
-
-
-def enclosed_volume(X: np.ndarray, facets: np.ndarray, centre) -> float:
-    """Volume enclosed by the boundary triangles ``facets`` (F, 3) of points X (3D): the sum of
-    the tetrahedra they span with ``centre``. Each counts positively whatever the triangle's
-    orientation: valid while the boundary stays star-shaped about the centre, as for
-    enclosed_area. At the reference positions it is the P1 mesh's own volume, exactly."""
-    d = X - np.asarray(centre)
-    a, b, c = d[facets[:, 0]], d[facets[:, 1]], d[facets[:, 2]]
-    return float(np.sum(np.abs(np.einsum("ij,ij->i", a, np.cross(b, c))))) / 6.0
+def enclosed_measure(X: np.ndarray, simplices) -> float:
+    """The area (2D) or volume (3D) inside the closed boundary ``simplices`` of points X: its
+    segments (a, b), or triangles (a, b, c), each oriented with its normal outward, summing
+    (a x b)/2, or a . (b x c)/6 (the divergence theorem for x/d), about the points' mean (it
+    cancels; taken off for round-off). Exact for the polygon, or polyhedron, whatever its shape
+    or place. NaN without simplices."""
+    if simplices is None:
+        return math.nan
+    P = X[simplices] - X.mean(axis=0)
+    if X.shape[1] == 2:
+        return 0.5 * float(np.sum(P[:, 0, 0] * P[:, 1, 1] - P[:, 1, 0] * P[:, 0, 1]))
+    return float(np.sum(np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2])))) / 6.0

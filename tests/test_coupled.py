@@ -16,7 +16,7 @@ from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import oscillation_period, read_series
 from fsi.ib import Markers
 from fsi.runner import build_structure, run_case, shape_mode, stable_dt
-from fsi.structures import SpringMembrane, enclosed_volume, initial_displacement
+from fsi.structures import SpringMembrane, enclosed_measure, initial_displacement
 from fsi.studies import collagen
 
 
@@ -501,7 +501,7 @@ def test_shape_mode_of_an_ellipse_has_its_sign():
     s = np.arange(50) * 2 * math.pi / 50
     for a, b in ((0.35, 0.2), (0.2, 0.35)):
         X = np.column_stack([0.5 + a * np.cos(s), 0.5 + b * np.sin(s)])
-        assert shape_mode(X, (0.5, 0.5)) == pytest.approx((a * a - b * b) / (a * a + b * b), rel=1e-12)
+        assert shape_mode(X) == pytest.approx((a * a - b * b) / (a * a + b * b), rel=1e-12)
 
 
 def test_the_seed_pre_deformation_and_its_band_edge():
@@ -519,20 +519,73 @@ def test_the_seed_pre_deformation_and_its_band_edge():
     assert np.array_equal(initial_displacement(X, "uniform", c, r, k), -k * (X - c))
 
 
-def test_the_enclosed_volume_of_a_ball_mesh_is_its_volume(tmp_path):
-    """3D's area column: the volume the boundary triangles enclose, at the reference positions
-    the P1 mesh's own volume (assembled) to round-off; a run's series starts there."""
+# A C, not star-shaped about any point, away from the box's centre; and a ball off it.
+C_SHAPE = [(0.1, 0.1), (0.45, 0.1), (0.45, 0.2), (0.2, 0.2), (0.2, 0.4), (0.45, 0.4), (0.45, 0.5), (0.1, 0.5)]
+
+
+def _measure(solid, u=None):
+    """The assembled area (2D) or volume of the solid's mesh displaced by u: integral of det F."""
     from dolfinx import fem
     from mpi4py import MPI
     import ufl
 
-    from fsi.solid import NeoHookean, QuasiStaticSolid, ball_mesh
+    msh = solid.mesh.mesh
+    J = 1.0 if u is None else ufl.det(ufl.Identity(msh.geometry.dim) + ufl.grad(u))
+    return MPI.COMM_WORLD.allreduce(fem.assemble_scalar(fem.form(J * ufl.dx(domain=msh))))
 
-    mesh = ball_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, spacing=0.05)
-    solid = QuasiStaticSolid(mesh, NeoHookean(E=1.0, nu=0.3))
-    volume = MPI.COMM_WORLD.allreduce(fem.assemble_scalar(fem.form(1.0 * ufl.dx(domain=mesh.mesh))))
-    got = enclosed_volume(solid.boundary_points, solid.boundary_facets, (0.5, 0.5, 0.5))
-    assert got == pytest.approx(volume, rel=1e-13) and volume == pytest.approx(4 / 3 * math.pi * 0.2**3, rel=0.05)
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_enclosed_measure_is_what_the_deformed_mesh_fills(dim):
+    """The series' area (2D) or volume (3D): what the boundary's outward simplices enclose,
+    whatever the solid's shape or place. At the reference positions the mesh's own (assembled),
+    under a smooth map x(X) the deformed P1 mesh's (the integral of det F: exact for P1), under
+    an affine one det A times it (P1 and P2, whose facets split at their midpoints); the same
+    rows on every rank. (The angle sort about solid.centre this replaces gave the C 0.30 of its
+    area; about its markers' mean, 1.21 times.)"""
+    from dolfinx import fem
+    from mpi4py import MPI
+
+    from fsi.solid import NeoHookean, QuasiStaticSolid, ball_mesh, polygon_mesh
+
+    mesh = polygon_mesh(C_SHAPE, 0.02) if dim == 2 else ball_mesh(centre=(0.3, 0.6, 0.4), radius=0.2, spacing=0.06)
+    A = np.array([[1.1, 0.2, 0.0], [-0.1, 0.9, 0.1], [0.05, 0.0, 1.2]])[:dim, :dim]
+
+    def smooth(x):  # a swirl and a bulge, no inversion
+        y = x.copy()
+        y[0] += 0.05 * np.sin(4 * x[1]) + 0.1 * x[0] ** 2
+        y[1] += 0.04 * np.cos(3 * x[0] + x[dim - 1])
+        return y
+
+    for degree in (1, 2):
+        solid = QuasiStaticSolid(mesh, NeoHookean(E=1.0, nu=0.3), degree=degree)
+        X, rows = solid.boundary_points, solid.enclosing_simplices
+        area = _measure(solid)
+        assert np.array_equal(np.concatenate(MPI.COMM_WORLD.allgather(rows)), np.tile(rows, (MPI.COMM_WORLD.size, 1)))
+        assert enclosed_measure(X, rows) == pytest.approx(area, rel=1e-13)
+        assert enclosed_measure(X @ A.T + 0.3, rows) == pytest.approx(np.linalg.det(A) * area, rel=1e-13)
+        if degree == 1:
+            u = fem.Function(solid.V)
+            u.interpolate(lambda x: smooth(x[:dim]) - x[:dim])
+            assert enclosed_measure(smooth(X.T).T, rows) == pytest.approx(_measure(solid, u), rel=1e-13)
+    expected = 0.35 * 0.4 - 0.25 * 0.2 if dim == 2 else 4 / 3 * math.pi * 0.2**3
+    assert area == pytest.approx(expected, rel=0.05 if dim == 3 else 1e-12)
+    if dim == 2:  # part of the boundary encloses nothing
+        assert QuasiStaticSolid(mesh, NeoHookean(E=1.0, nu=0.3), dirichlet_tags=(1, 2)).enclosing_simplices is None
+
+
+def test_a_membrane_encloses_its_polygon_either_way_round():
+    """A membrane's markers given clockwise enclose the same (positive) area as anticlockwise:
+    the polygon's, M/2 sin(2 pi/M) a b for an ellipse."""
+    M, a, b = 40, 0.3, 0.2
+    m = SpringMembrane.ellipse((0.7, 0.4), (a, b), M, 1.0)
+    expected = 0.5 * M * math.sin(2 * math.pi / M) * a * b
+    for X in (m.reference_positions, m.reference_positions[::-1]):
+        assert enclosed_measure(X, SpringMembrane(X, 1.0).enclosing) == pytest.approx(expected, rel=1e-13)
+
+
+def test_a_ball_run_records_its_volume(tmp_path):
+    """3D's area column: the volume; the series starts at the ball's and stays finite."""
     case = cfg.case_from_dict({
         "fluid": {"n": 16, "dim": 3, "density": 1.0, "viscosity": 0.01},
         "solid": {"shape": "ball", "centre": [0.5, 0.5, 0.5], "initial": "ellipse", "spacing": 0.7},

@@ -428,31 +428,42 @@ class QuasiStaticSolid:
                                + np.arange(bs)).ravel()
 
     def _facet_markers(self, facets, blocks, pos):
-        """The prescribed facets as rows of marker indices (F, d), the same on every rank; None
-        above degree 1 (a facet's dofs are then more than its vertices)."""
-        if self.degree != 1:
-            return None
+        """The prescribed facets as marker indices, the same on every rank: their vertices' rows
+        (F, d) sorted, for the bridge's sampling (None above degree 1: a facet's dofs are then
+        more than its vertices); and :attr:`enclosing_simplices`."""
         msh, tdim = self.mesh.mesh, self.mesh.mesh.topology.dim
         top = msh.topology
         top.create_connectivity(tdim - 1, 0)
         top.create_connectivity(tdim, 0)
         f2c, f2v, c2v = top.connectivity(tdim - 1, tdim), top.connectivity(tdim - 1, 0), top.connectivity(tdim, 0)
         marker = dict(zip(blocks.tolist(), pos.tolist()))
-        rows = []
+        xyz = self.V.tabulate_dof_coordinates()[:, :tdim]
+        rows, outward = [], []
         for f in facets:
             c = f2c.links(f)[0]
-            # P1: the cell's dofs follow its vertices, so a facet vertex's dof is found by position.
+            # A Lagrange cell's first dofs are its vertices', in its vertex order (any degree).
             cv, cd = list(c2v.links(c)), self.V.dofmap.cell_dofs(c)
-            rows.append([marker[int(cd[cv.index(v)])] for v in f2v.links(f)])
+            ends = [int(cd[cv.index(v)]) for v in f2v.links(f)]
+            rows.append([marker[d] for d in ends])
+            outward.extend(_outward_pieces(ends, cd, xyz, marker))
         rows = np.array(rows, dtype=np.int64).reshape(-1, tdim)
         rows = np.concatenate(self.comm.allgather(rows))
-        return np.unique(np.sort(rows, axis=1), axis=0)
+        self._enclosing = _closed(np.concatenate(self.comm.allgather(np.array(outward, np.int64).reshape(-1, tdim))))
+        return np.unique(np.sort(rows, axis=1), axis=0) if self.degree == 1 else None
 
     @property
     def boundary_facets(self):
         """The prescribed boundary's facets (F, d) as indices into :attr:`boundary_points`, every
         rank (P1; None above: the bridge then samples no facet)."""
         return self._facets
+
+    @property
+    def enclosing_simplices(self):
+        """The prescribed boundary as segments (2D) or triangles (3D) through all its markers
+        (P2: each facet split at its midpoints), as indices into :attr:`boundary_points`, each
+        ordered so that its normal points out of the solid (the same rows on every rank); None
+        when the prescribed facets do not close (dirichlet_tags naming part of the boundary)."""
+        return self._enclosing
 
     def _set_up_snes(self, prefix):
         # The command line's -<prefix> options are in PETSc's database already (__init__).
@@ -1030,6 +1041,54 @@ def _insert_command_line_options(prefix):
     for key, value in petsc_options.split(sys.argv[1:], prefix)[0]:
         if key not in have:
             opts.setValue(key, "" if value is None else value)
+
+
+def _outward_pieces(ends, cell_dofs, xyz, marker):
+    """The boundary facet whose vertex dofs are ``ends`` (of the cell with ``cell_dofs``, dof
+    coordinates ``xyz``) as segments or triangles of markers, normal outward: the cell's other
+    vertex lies behind it. Above degree 1 the facet's edge midpoints split it."""
+    tdim = len(ends)
+    other = next(int(d) for d in cell_dofs[:tdim + 1] if int(d) not in ends)
+    x = xyz[ends]
+    if tdim == 2:
+        inward = np.cross(x[1] - x[0], xyz[other] - x[0]) > 0  # the cell on the left of a -> b
+    else:
+        inward = np.dot(np.cross(x[1] - x[0], x[2] - x[0]), xyz[other] - x[0]) < 0
+    if not inward:
+        ends = [ends[0], ends[2], ends[1]] if tdim == 3 else ends[::-1]
+    if len(cell_dofs) == tdim + 1:  # P1
+        return [[marker[d] for d in ends]]
+    # The midpoint of each edge (a, b): the cell's dof there (straight-sided cells: meshes.py).
+    size = np.ptp(xyz[cell_dofs], axis=0).max()
+
+    def mid(a, b):
+        d = np.linalg.norm(xyz[cell_dofs] - 0.5 * (xyz[a] + xyz[b]), axis=1)
+        k = int(np.argmin(d))
+        if d[k] > 1e-9 * size:
+            raise ValueError("a boundary facet's edge has no dof at its midpoint (not a Lagrange P2 space)")
+        return int(cell_dofs[k])
+
+    m = [marker[i] for i in ends]
+    if tdim == 2:
+        c = marker[mid(*ends)]
+        return [[m[0], c], [c, m[1]]]
+    a, b, c = (marker[mid(ends[i], ends[(i + 1) % 3])] for i in range(3))  # ab, bc, ca
+    return [[m[0], a, c], [a, m[1], b], [c, b, m[2]], [a, b, c]]
+
+
+def _closed(simplices):
+    """``simplices`` (outward rows) once each, in a partition-independent order, if they close a
+    surface (each directed edge, or in 2D each marker as start, met by its reverse); else None."""
+    if simplices.shape[1] == 3:  # each triangle from its least marker (cyclic: orientation kept)
+        simplices = np.array([np.roll(r, -int(np.argmin(r))) for r in simplices]).reshape(-1, 3)
+    simplices = np.unique(simplices, axis=0)
+    if simplices.shape[1] == 2:
+        closes = np.array_equal(np.sort(simplices[:, 0]), np.sort(simplices[:, 1]))
+    else:
+        edges = np.concatenate([simplices[:, [0, 1]], simplices[:, [1, 2]], simplices[:, [2, 0]]])
+        closes = np.array_equal(np.unique(edges, axis=0), np.unique(edges[:, ::-1], axis=0)) and len(
+            np.unique(edges, axis=0)) == len(edges)
+    return simplices if closes else None
 
 
 def _geometric_order(x):
