@@ -215,7 +215,10 @@ def draw_cases_study(outdir, names, labels=None) -> tuple[Path, list[str]]:
         top.plot(d["t"] * 1e3, d["energy_ratio"], label=labels[name])
         bottom.plot(d["t"] * 1e3, d["area_drift"] * 100, label=labels[name])
     top.set_ylabel("strain energy ratio E(t)/E(0)")
-    bottom.set_ylabel("area drift (A(t) - A(0)) / A(0)  (%)")
+    # The series' area column is a volume in 3D.
+    dims = {_own_case_value(out / n, "fluid", "dim") or 2 for n in present}
+    what = {frozenset({2}): "area drift (A(t) - A(0)) / A(0)", frozenset({3}): "volume drift (V(t) - V(0)) / V(0)"}
+    bottom.set_ylabel(what.get(frozenset(dims), "area (3D: volume) drift") + "  (%)")
     bottom.set_xlabel("t (ms)")
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
@@ -237,3 +240,11 @@ def _case_value(folder, section, key):
     for f in sorted(Path(folder).glob("*/case.toml")):
         return tomllib.loads(f.read_text()).get(section, {}).get(key)
     return None
+
+
+def _own_case_value(folder, section, key):
+    """``section.key`` of ``folder``'s own case.toml (None if none, or unreadable: only a label)."""
+    try:
+        return tomllib.loads((Path(folder) / "case.toml").read_text()).get(section, {}).get(key)
+    except (OSError, ValueError):
+        return None

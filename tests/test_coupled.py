@@ -584,8 +584,15 @@ def test_a_membrane_encloses_its_polygon_either_way_round():
         assert enclosed_measure(X, SpringMembrane(X, 1.0).enclosing) == pytest.approx(expected, rel=1e-13)
 
 
-def test_a_ball_run_records_its_volume(tmp_path):
-    """3D's area column: the volume; the series starts at the ball's and stays finite."""
+def test_a_ball_run_records_its_volume(tmp_path, monkeypatch):
+    """3D's area column: the volume; the series starts at the ball's and stays finite; its
+    figure's drift panel says volume (a 2D run's says area)."""
+    import matplotlib.figure
+
+    from fsi import plotting
+
+    drawn, save = [], matplotlib.figure.Figure.savefig
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, *a, **k: (drawn.append(fig), save(fig, *a, **k)))
     case = cfg.case_from_dict({
         "fluid": {"n": 16, "dim": 3, "density": 1.0, "viscosity": 0.01},
         "solid": {"shape": "ball", "centre": [0.5, 0.5, 0.5], "initial": "ellipse", "spacing": 0.7},
@@ -593,6 +600,12 @@ def test_a_ball_run_records_its_volume(tmp_path):
     summary = run_case(case, tmp_path)
     s = read_series(tmp_path / "series.csv")
     assert np.all(np.isfinite(s["area"])) and s["area_drift"][0] == 0 and math.isfinite(summary["area_drift_end"])
+    assert s["area"][0] == pytest.approx(0.9 * 4 / 3 * math.pi * 0.2**3, rel=0.05)  # "ellipse": 0.9 along x2
+    run_case(membrane_case(t_end=0.01), tmp_path / "flat")
+    for folder, said in ((tmp_path, "volume drift (V(t) - V(0)) / V(0)  (%)"),
+                         (tmp_path / "flat", "area drift (A(t) - A(0)) / A(0)  (%)")):
+        plotting.draw_cases_study(folder, ["."])
+        assert drawn[-1].axes[1].get_ylabel() == said
 
 
 def test_the_coupled_solver_checks_its_arguments_at_construction():
