@@ -30,18 +30,14 @@ out = os.environ.get("FSI_DEMO_OUT") or comm.bcast(tempfile.mkdtemp(prefix="fsi-
 
 # ## The case
 #
-# Table 1's case I materials (water, E = 2.138 MPa), in a 1 cm box; a coarse grid is enough
-# to see the dynamics.
+# `fsi case ball`'s: Table 1's case I materials (water, E = 2.138 MPa) in a 1 cm box; a coarse
+# grid is enough to see the dynamics. (`fsi case cylinder` is the same for a short fibre
+# segment, its axis along $x_3$.)
 
 # +
-case = cfg.case_from_dict({
-    "name": "ball",
-    "fluid": {"n": 16 if quick else 32, "dim": 3, "density": 0.9969, "viscosity": 0.008911},
-    "solid": {"shape": "ball", "centre": [0.5, 0.5, 0.5], "radius": 0.2, "E": 2.138e7, "nu": 0.27,
-              "initial": "ellipse", "compression": 0.1, "spacing": 0.7},
-    "time": {"t_end": 0.01e-3 if quick else 0.3e-3},
-    "output": {"fields": not quick, "snapshot_times": [0.0]},
-})
+data = cfg.TEMPLATES["ball"]
+quick_settings = ["fluid.n=16", "time.t_end=1e-5", "output.fields=false", "output.snapshot_times=[0.0]"]
+case = cfg.case_from_dict(cfg.apply_overrides(data, quick_settings if quick else []))
 summary = run_case(case, out)
 # -
 

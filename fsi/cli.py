@@ -363,13 +363,17 @@ def cmd_case(args):
     from fsi import config as cfg
     from fsi.studies import collagen
 
+    rows = {s.case: s for s in collagen.TABLE1}
     if args.name.lower() == "default":
-        case = cfg.case_from_dict(cfg.apply_overrides({}, args.set))
+        data = {}
+    elif args.name.lower() in cfg.TEMPLATES:
+        data = cfg.TEMPLATES[args.name.lower()]
+    elif args.name.upper() in rows:  # case III or iii
+        data = collagen.case_data(rows[args.name.upper()])
     else:
-        rows = {s.case: s for s in collagen.TABLE1}
-        if args.name.upper() not in rows:  # case III or iii
-            raise FsiError(f"case {args.name!r}: 'default' or one of the collagen cases {list(rows)}")
-        case = cfg.case_from_dict(cfg.apply_overrides(collagen.case_data(rows[args.name.upper()]), args.set))
+        raise FsiError(f"case {args.name!r}: 'default', one of the collagen cases {list(rows)}, or a 3D one "
+                       f"{list(cfg.TEMPLATES)}")
+    case = cfg.case_from_dict(cfg.apply_overrides(data, args.set))
     if _rank() == 0:  # once, also under mpirun
         try:
             sys.stdout.write(cfg.dumps(case))
@@ -433,7 +437,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("directory")
     pl.set_defaults(func=cmd_plot)
 
-    c = sub.add_parser("case", help="print a case file: 'default' or a collagen case (I..V)")
+    c = sub.add_parser("case", help="print a case file: 'default', a collagen case (I..V), or a 3D 'ball' "
+                                    "or 'cylinder'")
     c.add_argument("name", nargs="?", default="default")
     c.add_argument("--set", **override)
     c.set_defaults(func=cmd_case)

@@ -29,6 +29,15 @@ MATERIALS = {"neo-hookean": ((), ()), "saint-venant-kirchhoff": ((), ()), "moone
 # A starting point for the required ones, as a case file spells it (the README's collagen fibres).
 PARAMS_EXAMPLE = {"holzapfel-gasser-ogden": "{k1 = 5e6, k2 = 10.0, fibres = [[1, 1], [1, -1]]}"}
 INITIAL_STATES = ("seed", "ellipse", "uniform", "none")
+# 3D starting points (`fsi case ball`, `fsi case cylinder`; demos/ball_3d.py runs the ball): case
+# I's water and collagen (Table 1) in the 1 cm box, squeezed 10% along x2; a 32^3 grid (the
+# solid's boundary at 0.7 h: the 3D marker count grows as 1/h^2) shows the dynamics in minutes.
+_SOLID_3D = {"centre": [0.5, 0.5, 0.5], "radius": 0.2, "E": 2.138e7, "nu": 0.27, "initial": "ellipse",
+             "compression": 0.1, "spacing": 0.7}
+TEMPLATES = {shape: {"name": shape, "fluid": {"n": 32, "dim": 3, "density": 0.9969, "viscosity": 0.008911},
+                     "solid": {"shape": shape, **_SOLID_3D}, "time": {"t_end": 0.3e-3},
+                     "output": {"snapshot_times": [0.0, 0.1e-3, 0.2e-3, 0.3e-3]}}
+             for shape in ("ball", "cylinder")}
 
 
 def _fail(section, key, value, allowed):

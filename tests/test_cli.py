@@ -72,7 +72,32 @@ def test_case_prints_a_loadable_case(tmp_path):
     assert case.fluid.n == 64 and case.solid.E == 4.762e7
     assert fsi_cli("case", "v", "--set", "fluid.n=64").stdout == out.stdout  # the name in either case
     bad = fsi_cli("case", "VI")
-    assert bad.returncode == 2 and "case 'VI': 'default' or one of the collagen cases" in bad.stderr, bad.stderr
+    assert bad.returncode == 2 and ("case 'VI': 'default', one of the collagen cases ['I', 'II', 'III', 'IV', 'V'], "
+                                    "or a 3D one ['ball', 'cylinder']") in bad.stderr, bad.stderr
+
+
+@pytest.mark.parametrize("shape", ["ball", "cylinder"])
+def test_case_prints_a_3d_template_that_runs(tmp_path, shape):
+    """`fsi case ball` / `cylinder`: a 3D case (the default one cannot be made 3D by fluid.dim
+    alone: its centre is 2D) that loads and, coarsened, runs; its volume at t = 0 is the
+    squeezed solid's."""
+    import math
+
+    from fsi import config as cfg
+    from fsi.io import read_series
+
+    out = fsi_cli("case", shape.upper())
+    assert out.returncode == 0, out.stderr
+    (tmp_path / "c.toml").write_text(out.stdout)
+    case = cfg.load_case(tmp_path / "c.toml")
+    assert (case.name, case.fluid.dim, case.solid.shape, case.solid.centre) == (shape, 3, shape, (0.5, 0.5, 0.5))
+    run = fsi_cli("run", str(tmp_path / "c.toml"), "-o", str(tmp_path / "r"), "--set", "fluid.n=16",
+                  "--set", "time.t_end=1e-5", "--set", "output.fields=false")
+    assert run.returncode == 0, run.stderr
+    s = read_series(tmp_path / "r" / "series.csv")
+    r, L = case.solid.radius, case.solid.length
+    volume = 0.9 * (4 / 3 * math.pi * r**3 if shape == "ball" else math.pi * r * r * L)
+    assert s["area"][0] == pytest.approx(volume, rel=0.05) and np.all(np.isfinite(s["energy_ratio"]))
 
 
 def test_run_writes_series_fields_and_summary(tmp_path):
