@@ -385,3 +385,20 @@ def test_the_membranes_keys_are_refused_for_an_fe_solid():
                                               r"and solid\.length\)$"):
             cfg.case_from_dict({"fluid": {"dim": 3}, "solid": {"shape": "ball", "centre": [0.5] * 3, key: value}})
     assert cfg.case_from_dict({"solid": {"kind": "membrane", "semi_axes": [0.3, 0.2], "stiffness": 2.0}}).solid.stiffness == 2.0
+
+
+def test_a_3d_case_refuses_2_vector_fibres():
+    """The README's 2D fibres, [[1, 1], [1, -1]], in a 3D case would lie across a fibre
+    segment's axis (padded into the x1-x2 plane): refused, naming the key; 3-vectors run, and
+    2D cases keep their 2-vectors."""
+    hgo = {"material": "holzapfel-gasser-ogden", "params": {"k1": 5e6, "k2": 10.0}}
+    ball = {"shape": "ball", "centre": [0.5] * 3, **hgo}
+    for fibres in ([[1, 1], [1, -1]], [0, 1]):
+        ball["params"]["fibres"] = fibres
+        with pytest.raises(ConfigError, match=r"^solid\.params = .* is invalid: the fibres of a 3D solid need 3 "
+                                              r"components, e\.g\. fibres = \[\[0, 0, 1\]\] along x3"):
+            cfg.case_from_dict({"fluid": {"dim": 3}, "solid": ball})
+    ball["params"]["fibres"] = [[0, 0, 1]]
+    assert cfg.case_from_dict({"fluid": {"dim": 3}, "solid": ball}).solid.params["fibres"] == [[0.0, 0.0, 1.0]]
+    flat = {**hgo, "params": {**hgo["params"], "fibres": [[1, 1], [1, -1]]}}
+    assert cfg.case_from_dict({"solid": flat}).solid.params["fibres"] == [[1.0, 1.0], [1.0, -1.0]]

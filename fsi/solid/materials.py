@@ -157,7 +157,7 @@ class HolzapfelGasserOgden(Material):
     psi = mu/2 (Ibar1 - 3) + kappa/2 (J - 1)^2
           + k1/(2 k2) sum_i [exp(k2 <E_i>^2) - 1],
     E_i = d (Ibar1 - 3) + (1 - 3 d)(Ibar4_i - 1), Ibar4_i = J^(-2/3) a_i . C a_i,
-    with unit reference fibre directions a_i (3-vectors; in 2D the in-plane ones),
+    with unit reference fibre directions a_i (3-vectors; 2-vectors are in the x1-x2 plane),
     dispersion d in [0, 1/3], and <x> = max(x, 0) when ``tension_only`` (fibres do
     not bear compression; the energy stays C1 there).
     """
