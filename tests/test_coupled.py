@@ -540,7 +540,7 @@ def test_the_enclosed_measure_is_what_the_deformed_mesh_fills(dim):
     """The series' area (2D) or volume (3D): what the boundary's outward simplices enclose,
     whatever the solid's shape or place. At the reference positions the mesh's own (assembled),
     under a smooth map x(X) the deformed P1 mesh's (the integral of det F: exact for P1), under
-    an affine one det A times it (P1 and P2, whose facets split at their midpoints); the same
+    an affine one det A times it (P1 to P3, whose facets split at their dofs' lattice); the same
     rows on every rank. (The angle sort about solid.centre this replaces gave the C 0.30 of its
     area; about its markers' mean, 1.21 times.)"""
     from dolfinx import fem
@@ -557,11 +557,15 @@ def test_the_enclosed_measure_is_what_the_deformed_mesh_fills(dim):
         y[1] += 0.04 * np.cos(3 * x[0] + x[dim - 1])
         return y
 
-    for degree in (1, 2):
+    for degree in (1, 2, 3):
         solid = QuasiStaticSolid(mesh, NeoHookean(E=1.0, nu=0.3), degree=degree)
         X, rows = solid.boundary_points, solid.enclosing_simplices
         area = _measure(solid)
         assert np.array_equal(np.concatenate(MPI.COMM_WORLD.allgather(rows)), np.tile(rows, (MPI.COMM_WORLD.size, 1)))
+        assert np.array_equal(np.unique(rows), np.arange(len(X)))  # through every marker
+        if degree == 1:
+            facets = len(solid.boundary_facets)
+        assert len(rows) == facets * degree ** (dim - 1)
         assert enclosed_measure(X, rows) == pytest.approx(area, rel=1e-13)
         assert enclosed_measure(X @ A.T + 0.3, rows) == pytest.approx(np.linalg.det(A) * area, rel=1e-13)
         if degree == 1:

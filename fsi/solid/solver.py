@@ -417,7 +417,7 @@ class QuasiStaticSolid:
         sorter = np.argsort(self._global_order)
         pos = sorter[np.searchsorted(self._global_order, gl, sorter=sorter)]
         self._bc_blocks, self._bc_pos = blocks, pos
-        self._facets = self._facet_markers(facets, blocks, pos)
+        self._facets, self._enclosing = self._facet_markers(facets, blocks, pos)
         self._own_blocks, self._own_pos = blocks[owned], pos[owned]
         self._own_rows = (bs * self._own_blocks[:, None] + np.arange(bs)).ravel()
         self._own_rows_global = (bs * gl[owned][:, None] + np.arange(bs)).ravel().astype(
@@ -430,7 +430,7 @@ class QuasiStaticSolid:
     def _facet_markers(self, facets, blocks, pos):
         """The prescribed facets as marker indices, the same on every rank: their vertices' rows
         (F, d) sorted, for the bridge's sampling (None above degree 1: a facet's dofs are then
-        more than its vertices); and :attr:`enclosing_simplices`."""
+        more than its vertices), and :attr:`enclosing_simplices`."""
         msh, tdim = self.mesh.mesh, self.mesh.mesh.topology.dim
         top = msh.topology
         top.create_connectivity(tdim - 1, 0)
@@ -445,11 +445,11 @@ class QuasiStaticSolid:
             cv, cd = list(c2v.links(c)), self.V.dofmap.cell_dofs(c)
             ends = [int(cd[cv.index(v)]) for v in f2v.links(f)]
             rows.append([marker[d] for d in ends])
-            outward.extend(_outward_pieces(ends, cd, xyz, marker))
+            outward.extend(_outward_pieces(ends, cd, xyz, marker, self.degree))
         rows = np.array(rows, dtype=np.int64).reshape(-1, tdim)
         rows = np.concatenate(self.comm.allgather(rows))
-        self._enclosing = _closed(np.concatenate(self.comm.allgather(np.array(outward, np.int64).reshape(-1, tdim))))
-        return np.unique(np.sort(rows, axis=1), axis=0) if self.degree == 1 else None
+        enclosing = _closed(np.concatenate(self.comm.allgather(np.array(outward, np.int64).reshape(-1, tdim))))
+        return (np.unique(np.sort(rows, axis=1), axis=0) if self.degree == 1 else None), enclosing
 
     @property
     def boundary_facets(self):
@@ -460,7 +460,7 @@ class QuasiStaticSolid:
     @property
     def enclosing_simplices(self):
         """The prescribed boundary as segments (2D) or triangles (3D) through all its markers
-        (P2: each facet split at its midpoints), as indices into :attr:`boundary_points`, each
+        (above P1: each facet split at its dofs' lattice), as indices into :attr:`boundary_points`, each
         ordered so that its normal points out of the solid (the same rows on every rank); None
         when the prescribed facets do not close (dirichlet_tags naming part of the boundary)."""
         return self._enclosing
@@ -1043,10 +1043,10 @@ def _insert_command_line_options(prefix):
             opts.setValue(key, "" if value is None else value)
 
 
-def _outward_pieces(ends, cell_dofs, xyz, marker):
+def _outward_pieces(ends, cell_dofs, xyz, marker, degree):
     """The boundary facet whose vertex dofs are ``ends`` (of the cell with ``cell_dofs``, dof
-    coordinates ``xyz``) as segments or triangles of markers, normal outward: the cell's other
-    vertex lies behind it. Above degree 1 the facet's edge midpoints split it."""
+    coordinates ``xyz``) as segments or triangles of markers, normal outward (the cell's other
+    vertex lies behind it): above degree 1, those of the Lagrange lattice of the facet's dofs."""
     tdim = len(ends)
     other = next(int(d) for d in cell_dofs[:tdim + 1] if int(d) not in ends)
     x = xyz[ends]
@@ -1056,24 +1056,20 @@ def _outward_pieces(ends, cell_dofs, xyz, marker):
         inward = np.dot(np.cross(x[1] - x[0], x[2] - x[0]), xyz[other] - x[0]) < 0
     if not inward:
         ends = [ends[0], ends[2], ends[1]] if tdim == 3 else ends[::-1]
-    if len(cell_dofs) == tdim + 1:  # P1
+    if degree == 1:
         return [[marker[d] for d in ends]]
-    # The midpoint of each edge (a, b): the cell's dof there (straight-sided cells: meshes.py).
-    size = np.ptp(xyz[cell_dofs], axis=0).max()
-
-    def mid(a, b):
-        d = np.linalg.norm(xyz[cell_dofs] - 0.5 * (xyz[a] + xyz[b]), axis=1)
-        k = int(np.argmin(d))
-        if d[k] > 1e-9 * size:
-            raise ValueError("a boundary facet's edge has no dof at its midpoint (not a Lagrange P2 space)")
-        return int(cell_dofs[k])
-
-    m = [marker[i] for i in ends]
+    # Each of the facet's dofs at its lattice point: degree x its coordinates along the facet's
+    # edges from its first vertex (straight-sided cells: meshes.py).
+    x, p = xyz[ends], degree
+    T = (x[1:] - x[0]).T
+    lam = np.linalg.lstsq(T, (xyz[cell_dofs] - x[0]).T, rcond=None)[0]
+    on = np.linalg.norm(T @ lam - (xyz[cell_dofs] - x[0]).T, axis=0) <= 1e-9 * np.linalg.norm(T)
+    at = {tuple(np.rint(p * lam[:, k]).astype(int)): marker[int(cell_dofs[k])] for k in np.flatnonzero(on)}
     if tdim == 2:
-        c = marker[mid(*ends)]
-        return [[m[0], c], [c, m[1]]]
-    a, b, c = (marker[mid(ends[i], ends[(i + 1) % 3])] for i in range(3))  # ab, bc, ca
-    return [[m[0], a, c], [a, m[1], b], [c, b, m[2]], [a, b, c]]
+        return [[at[(i,)], at[(i + 1,)]] for i in range(p)]
+    up = [[at[i, j], at[i + 1, j], at[i, j + 1]] for i in range(p) for j in range(p - i)]
+    down = [[at[i + 1, j], at[i + 1, j + 1], at[i, j + 1]] for i in range(p - 1) for j in range(p - 1 - i)]
+    return up + down
 
 
 def _closed(simplices):
