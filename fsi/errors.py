@@ -37,6 +37,10 @@ class SolidSolveError(FsiError, RuntimeError):
     """The solid's Newton solve failed (SNES diverged or an element inverted)."""
 
 
+class MaterialDomainError(SolidSolveError):
+    """The strain energy is not finite where the solve converged: psi used past its domain."""
+
+
 class InstabilityError(FsiError, RuntimeError):
     """A coupled run went unstable; the message names step, time, quantity, a suggested dt."""
 

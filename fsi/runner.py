@@ -27,8 +27,8 @@ from scipy.spatial import cKDTree
 from fsi import checkpoint, petsc_options
 from fsi import config as cfg
 from fsi.coupling import CoupledSolver
-from fsi.errors import (EXIT_STATUS, ConfigError, FsiError, InstabilityError, Interrupted, SolidSolveError,
-                        note_signals)
+from fsi.errors import (EXIT_STATUS, ConfigError, FsiError, InstabilityError, Interrupted, MaterialDomainError,
+                        SolidSolveError, note_signals)
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import (PVDCollection, SeriesWriter, lock_folder, make_folder, oscillation_period, read_series,
                     save_snapshot, unlock_folder, write_curve, write_vti)
@@ -563,7 +563,7 @@ class Run:
         try:
             self.E0 = self.structure.energy()
         except SolidSolveError as e:
-            raise SolidSolveError(f"{case.name}: step 0, t = 0, the initial state: {e}") from e
+            raise type(e)(f"{case.name}: step 0, t = 0, the initial state: {e}") from e
         # An unstrained solid's energy is round-off (psi(I) ~ eps mu, dolfinx 0.9): none, so the
         # ratios are NaN, not round-off over round-off.
         if fe and abs(self.E0) <= 1e-12 * case.solid.E * abs(self.A0):
@@ -885,6 +885,9 @@ class Run:
                 before = self.structure.state()  # the solve's memory at step n - 1, for a failure
                 try:
                     rep = s.step(dt, check=lambda r: self._check(r, where))
+                except MaterialDomainError as e:  # not the step's size: where the motion went
+                    raise MaterialDomainError(f"{where}: {e}; the solid's motion took it there: give psi a wider "
+                                              f"domain (Gent's Jm, say), or start it less deformed") from e
                 except SolidSolveError as e:
                     raise SolidSolveError(f"{where}: {e}; if the boundary moved too far in one step, "
                                           f"try time.dt = {self._smaller_dt(2):.3e}") from e

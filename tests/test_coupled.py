@@ -720,3 +720,26 @@ def test_an_unstrained_mesh_of_ones_own_is_told_why(tmp_path, caplog):
         with Run(case, tmp_path / "o"):
             pass
     assert "may miss a mesh of your own" in caplog.text, caplog.text
+
+
+def test_a_material_past_its_domain_mid_run_is_not_blamed_on_the_time_step(tmp_path):
+    """A psi whose log ends at C22 = 1.002 (its stress finite past it, Gent-like) in a solid
+    released from 10% compression along x2: the overshoot reaches the limit mid-run. The run
+    stops there, naming the step, the time and psi, with no smaller time.dt offered (the
+    motion, not the step, went there); the steps before it are kept."""
+    import ufl
+
+    from fsi.errors import MaterialDomainError
+
+    def edgy(F, delta=0.002):  # stress-free at rest: the log's slope taken off
+        J, C = ufl.det(F), F.T * F
+        x = (C[1, 1] - 1) / delta
+        return 1e6 / 2 * (ufl.tr(C) * J ** (-2 / 3) - 3) + 5e6 / 2 * (J - 1) ** 2 + 1e-3 * (ufl.ln(1 - x) + x)
+
+    with pytest.raises(MaterialDomainError) as caught:
+        run_case(collagen_case(n=32, t_end=3e-4, initial="ellipse"), tmp_path / "o", material=edgy)
+    said = str(caught.value)
+    step = int(said.split("step ", 1)[1].split(",", 1)[0])
+    assert said.startswith(f"I: step {step}, t = ") and "material 'edgy': psi is not finite" in said, said
+    assert "give psi a wider domain" in said and "time.dt" not in said, said
+    assert 1 < step and len(read_series(tmp_path / "o" / "series.csv")["t"]) == step  # rows 0 .. step - 1

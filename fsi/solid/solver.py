@@ -38,7 +38,7 @@ from petsc4py import PETSc
 from ufl.corealg.traversal import unique_pre_traversal
 
 from fsi import petsc_options
-from fsi.errors import ConfigError, SolidSolveError
+from fsi.errors import ConfigError, MaterialDomainError, SolidSolveError
 from fsi.solid import compat
 from fsi.solid.materials import as_material
 from fsi.solid.meshes import as_solid_mesh
@@ -834,12 +834,12 @@ class QuasiStaticSolid:
     def strain_energy(self):
         """Total strain energy int psi dX of the current state (global, every rank).
 
-        Raises SolidSolveError where it is not finite: psi is used outside its domain (its
+        Raises MaterialDomainError where it is not finite: psi is used outside its domain (its
         stress, and so the solve, may be finite there: Gent's log past its limit)."""
         E = self.comm.allreduce(fem.assemble_scalar(self._energy_form), op=MPI.SUM)
         if not math.isfinite(E):
             name = getattr(self.material, "name", type(self.material).__name__)
-            raise SolidSolveError(f"the strain energy is {E}: material {name!r}: psi is not finite somewhere in "
+            raise MaterialDomainError(f"the strain energy is {E}: material {name!r}: psi is not finite somewhere in "
                                   f"the solid, used outside its domain or at a singularity there (e.g. a log or "
                                   f"a power of a negative number: Gent's ln(1 - (I1 - 3)/Jm) at or past its limit)")
         return E
