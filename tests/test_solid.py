@@ -1,6 +1,7 @@
 """The hyperelastic solid: derivatives, patch test, reactions, Cook's membrane, MPI, errors."""
 
 import contextlib
+import math
 import os
 import re
 import subprocess
@@ -968,6 +969,42 @@ def test_a_mesh_file_without_cell_tags_is_one_domain(tmp_path, capfd):
         assert set(m.cell_tags.values) == {1} and len(m.cell_tags.values) == m.topology.index_map(2).size_local
         area = fem.assemble_scalar(compat.form(1.0 * ufl.dx(domain=m.mesh)))
         assert area == pytest.approx(0.09, rel=1e-12)
+
+
+@pytest.mark.mpi
+def test_a_mesh_with_nodes_no_cell_uses_loads_without_them(tmp_path):
+    """dolfinx reads every node of the model and crashed (SIGSEGV) on one no cell uses: a
+    built-in Circle's centre point (a .geo without Physical Surface), an untagged second body
+    beside a tagged one, a meshio file whose first point is stray. Each loads as its cells
+    alone (area: the circle's polygon, the tagged square), on every rank."""
+    import meshio
+
+    comm = MPI.COMM_WORLD
+    circle = "Point(1) = {0.5, 0.5, 0, 0.01};\nPoint(2) = {0.7, 0.5, 0, 0.01};\nPoint(3) = {0.3, 0.5, 0, 0.01};\n" \
+             "Circle(1) = {2, 1, 3};\nCircle(2) = {3, 1, 2};\nCurve Loop(1) = {1, 2};\nPlane Surface(1) = {1};\n"
+    square = "Point(4) = {0.1, 0.1, 0, 1};\nPoint(5) = {0.2, 0.1, 0, 1};\nPoint(6) = {0.2, 0.2, 0, 1};\n" \
+             "Point(7) = {0.1, 0.2, 0, 1};\nLine(3) = {4, 5};\nLine(4) = {5, 6};\nLine(5) = {6, 7};\nLine(6) = {7, 4};\n" \
+             "Curve Loop(2) = {3, 4, 5, 6};\nPlane Surface(2) = {2};\n"
+    paths = {"circle": tmp_path / "circle.geo", "two": tmp_path / "two.geo"}
+    if comm.rank == 0:
+        paths["circle"].write_text(circle)
+        paths["two"].write_text(circle + square + "Physical Surface(7) = {2};\n")
+    comm.barrier()
+
+    def area(m):
+        return comm.allreduce(fem.assemble_scalar(compat.form(1.0 * ufl.dx(domain=m.mesh))))
+
+    disk = load_mesh(paths["circle"], comm=comm)
+    n = comm.allreduce(disk.topology.index_map(0).size_local)
+    assert area(disk) == pytest.approx(math.pi * 0.04, rel=2e-3) and n > 100
+    assert area(load_mesh(paths["two"], comm=comm)) == pytest.approx(0.01, rel=1e-12)
+    if comm.size == 1:  # a meshio file: a stray point first, then the disk's own
+        x = disk.geometry.x
+        cells = compat.adjacency_array(disk.geometry.dofmap, disk.topology.index_map(2).size_local)
+        meshio.write(tmp_path / "stray.vtu", meshio.Mesh(np.vstack([[0.9, 0.9, 0.0], x]), [("triangle", cells + 1)]))
+        stray = load_mesh(tmp_path / "stray.vtu", comm=comm)
+        assert area(stray) == pytest.approx(area(disk), rel=1e-12)
+        assert stray.topology.index_map(0).size_local == n
 
 
 def test_a_new_elements_compile_says_nothing(tmp_path):

@@ -310,6 +310,36 @@ def cylinder_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, length=1.0, axis=(0, 0, 1)
     return _build(comm, 3, build, h)
 
 
+def _drop_unused_nodes(gmsh, top):
+    """Clear the mesh of every entity none of whose nodes a tagged cell uses (an untagged body, a
+    built-in Circle's centre point), the nodes then renumbered 1..N: dolfinx reads all the
+    model's nodes, and one that no cell uses crashed it (SIGSEGV; or an AssertionError)."""
+    tagged = {t for g in gmsh.model.getPhysicalGroups(top) for t in gmsh.model.getEntitiesForPhysicalGroup(top, g[1])}
+    used = np.unique(np.concatenate([np.asarray(n, dtype=np.int64) for t in tagged
+                                     for n in gmsh.model.mesh.getElements(top, t)[2]] or [np.zeros(0, np.int64)]))
+    for d in range(top, -1, -1):  # from the top: a boundary's mesh stays while its entity's does
+        idle = [(d, t) for _, t in gmsh.model.getEntities(d) if not (d == top and t in tagged)
+                and not np.isin(gmsh.model.mesh.getNodes(d, t, includeBoundary=False)[0], used).any()]
+        if idle:
+            gmsh.model.mesh.clear(idle)
+    gmsh.model.mesh.renumberNodes()
+    stray = len(gmsh.model.mesh.getNodes()[0]) - len(used)
+    if stray:
+        raise _Outside(f"{stray} of its nodes belong to no cell, among the cells' own; remove them")
+
+
+def _without_stray_points(m):
+    """meshio mesh ``m`` with only the points its cells use (renumbered; see _drop_unused_nodes)."""
+    used = np.unique(np.concatenate([c.data.ravel() for c in m.cells])) if m.cells else np.zeros(0, int)
+    if len(used) == len(m.points):
+        return m
+    new = np.full(len(m.points), -1, dtype=np.int64)
+    new[used] = np.arange(len(used))
+    import meshio
+
+    return meshio.Mesh(m.points[used], [(c.type, new[c.data]) for c in m.cells], cell_data=m.cell_data)
+
+
 class _Outside(ValueError):
     """The geometry is not where (or of the dimension) the case needs: said as it is."""
 
@@ -371,7 +401,7 @@ def load_mesh(path, comm=None, gdim=None, spacing=None, box=None, name=None):
                 # (meshio prints a warning per untagged block, "Appending zeros...", to stderr: the
                 # missing tags are made below)
                 tmp_msh = os.path.join(tmp, "converted.msh")
-                meshio.write(tmp_msh, meshio.read(path), file_format="gmsh22", binary=False)
+                meshio.write(tmp_msh, _without_stray_points(meshio.read(path)), file_format="gmsh22", binary=False)
                 gmsh.open(tmp_msh)
                 _within(gmsh, box)
         if gdim is None:
@@ -392,6 +422,7 @@ def load_mesh(path, comm=None, gdim=None, spacing=None, box=None, name=None):
             # No cell tags (a .geo without Physical Surface, a meshio file without gmsh:physical):
             # the whole domain is the solid, as gmsh itself would mesh it; tag 1.
             gmsh.model.addPhysicalGroup(top, [t for _, t in gmsh.model.getEntities(top)], 1)
+        _drop_unused_nodes(gmsh, top)
 
     if comm.rank == 0:
         with _gmsh_session() as gmsh:
