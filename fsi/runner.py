@@ -509,6 +509,14 @@ class Run:
                 raise FsiError(f"--resume {self.out}: the checkpoint was written with another material (its psi "
                                f"and stress at a test deformation differ); resume with the one it was run with")
         ref = self.structure.reference_positions
+        then = resumed[1].get("reference") if resume else None
+        if then is not None and not (then.shape == ref.shape and np.allclose(then, ref, rtol=0, atol=1e-12 * np.ptp(ref))):
+            # The same path may hold another mesh now (the case records the path alone).
+            moved = (f"its {then.shape[0]} markers moved by up to {np.max(np.abs(then - ref)):.3g} cm" if
+                     then.shape == ref.shape else f"{then.shape[0]} markers then, {ref.shape[0]} now")
+            mesh = f" (solid.mesh_file = {case.solid.mesh_file!r})" if case.solid.shape == "mesh" else ""
+            raise FsiError(f"--resume {self.out}: the checkpoint was written with another solid's mesh ({moved}); "
+                           f"resume with the mesh it was run with{mesh}, or start the case afresh (fsi run -o)")
         if fe and self.rank == 0 and not resume:  # (the run it continues said them)
             if case.solid.shape == "mesh":
                 _warn_narrow(case, float(np.min(np.ptp(ref, axis=0))), "narrowest extent (its mesh file's)")
@@ -744,6 +752,7 @@ class Run:
                          dissipated=self.dissipated, rows=self.rows, snapshots=self.snapshots, E0=self.E0,
                          A0=self.A0, snapshot_times=np.array(self.snap_times, dtype=float),
                          snapped_until=self.snapped_until, material=self.fingerprint, dt=self.dt,
+                         reference=self.structure.reference_positions,
                          dt_since_step=self._dt_since[0], dt_since_t=self._dt_since[1],
                          case=_physics(self.case, self.material, self._caller_initial), wall_seconds=self._wall())
         self.checkpointed = s.step_index  # on file now (rank 0 wrote it or raised)

@@ -743,3 +743,34 @@ def test_a_material_past_its_domain_mid_run_is_not_blamed_on_the_time_step(tmp_p
     assert said.startswith(f"I: step {step}, t = ") and "material 'edgy': psi is not finite" in said, said
     assert "give psi a wider domain" in said and "time.dt" not in said, said
     assert 1 < step and len(read_series(tmp_path / "o" / "series.csv")["t"]) == step  # rows 0 .. step - 1
+
+
+def test_a_resume_refuses_a_mesh_file_changed_under_it(tmp_path):
+    """The case records the mesh file's path alone: the same path holding another mesh (here
+    the square moved by 0.01 cm, the same nodes; then a smaller one) resumed silently (a
+    walkthrough's scaled mesh: E/E0 jumped to 22.8). Refused, naming solid.mesh_file; the same
+    mesh resumes."""
+    from fsi.errors import FsiError
+
+    def square(half, c=0.5):
+        corners = [(c - half, c - half), (c + half, c - half), (c + half, c + half), (c - half, c + half)]
+        return ("".join(f"Point({i + 1}) = {{{x!r}, {y!r}, 0, 1}};\n" for i, (x, y) in enumerate(corners))
+                + "".join(f"Line({i + 1}) = {{{i + 1}, {(i + 1) % 4 + 1}}};\n" for i in range(4))
+                + "Curve Loop(1) = {1, 2, 3, 4};\nPlane Surface(1) = {1};\n")
+
+    path = tmp_path / "sq.geo"
+    path.write_text(square(0.15))
+    base = cfg.case_to_dict(collagen_case(n=32, t_end=3e-5, initial="uniform"))
+    solid = {**base["solid"], "shape": "mesh", "mesh_file": str(path)}
+    case = cfg.case_from_dict({**base, "solid": solid, "time": {**base["time"], "max_steps": 2}})
+    run_case(case, tmp_path / "o")
+    go_on = dataclasses.replace(case, time=dataclasses.replace(case.time, max_steps=0))
+    for (half, c), said in (((0.15, 0.51), r"its 80 markers moved by up to 0\.01 cm"),
+                            ((0.1, 0.5), r"80 markers then, \d+ now")):
+        path.write_text(square(half, c))
+        with pytest.raises(FsiError, match=rf"^--resume {tmp_path / 'o'}: the checkpoint was written with another "
+                                           rf"solid's mesh \({said}\); resume with the mesh it was run with "
+                                           rf"\(solid.mesh_file = '{path}'\)"):
+            run_case(go_on, tmp_path / "o", resume=True)
+    path.write_text(square(0.15))
+    assert run_case(go_on, tmp_path / "o", resume=True)["steps"] > 2
