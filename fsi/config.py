@@ -355,9 +355,10 @@ class TimeConfig(_Section):
 
 @dataclass(frozen=True)
 class OutputConfig(_Section):
-    """What a run writes: the series every ``series_every`` steps, snapshots (for the figures)
-    and ParaView fields at ``snapshot_times`` (s), progress every ``progress_seconds``, a
-    checkpoint every ``checkpoint_every`` steps (and at the end and on any failure)."""
+    """What a run writes: the series every ``series_every`` steps (and the last), snapshots (for
+    the figures) and ParaView fields at ``snapshot_times`` (s), progress every
+    ``progress_seconds``, a checkpoint every ``checkpoint_every`` steps (and at the end and on
+    any failure)."""
 
     SECTION = "output"
     series_every: int = 1

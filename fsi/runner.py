@@ -910,7 +910,7 @@ class Run:
                                 self.structure.newton_iterations, rep.power_structure, rep.power_fluid, rep.max_speed)
                 self.dissipated += dt * rep.dissipation
                 ratio = row["energy_ratio"]
-                if n % case.output.series_every == 0:
+                if n % case.output.series_every == 0 or n == self.steps_to_end:  # the end is always a row
                     self._write_row(row)
                 last = (t_half, s.X_half, rep.v_half)
                 if self.pending_snaps and t_half >= self.pending_snaps[0]:

@@ -774,3 +774,21 @@ def test_a_resume_refuses_a_mesh_file_changed_under_it(tmp_path):
             run_case(go_on, tmp_path / "o", resume=True)
     path.write_text(square(0.15))
     assert run_case(go_on, tmp_path / "o", resume=True)["steps"] > 2
+
+
+def test_the_series_ends_with_the_last_step_whatever_its_cadence(tmp_path):
+    """output.series_every = 3 over a run of a step count it does not divide: the series ended
+    at the last multiple of 3, and the summary's end (E/E0, drift) was that row's. The last
+    step is a row, the same as every = 1 writes, and the summary's end is it."""
+    every1 = collagen_case(n=32, t_end=3e-5)
+    run_case(every1, tmp_path / "1")
+    full = read_series(tmp_path / "1" / "series.csv")
+    steps = int(full["step"][-1])
+    assert steps % 3 != 0
+    every3 = dataclasses.replace(every1, output=dataclasses.replace(every1.output, series_every=3))
+    summary = run_case(every3, tmp_path / "3")
+    s = read_series(tmp_path / "3" / "series.csv")
+    assert list(s["step"]) == [*range(0, steps, 3), steps]
+    for k in s:
+        assert np.array_equal(s[k], full[k][s["step"].astype(int)], equal_nan=True), k
+    assert summary["ratio_end"] == full["energy_ratio"][-1] and summary["area_drift_end"] == full["area_drift"][-1]
