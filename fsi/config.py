@@ -426,6 +426,12 @@ class Case:
                f'a composite B-spline kernel needs fluid.scheme = "staggered"; with "{fl.scheme}" use one of '
                f"{tuple(k for k, v in _KERNEL_REGISTRY.items() if not v.staggered_only)}")
         margin = kernel_margin(self)
+        if so.kind == "fe" and so.shape == "mesh":  # not solid.radius's disk: the file's own extent, where
+            # it is read (fsi.solid.load_mesh, against the box less this margin); the centre (of
+            # the built-in initial states) in the box
+            _check(all(0 <= c <= fl.length for c in so.centre), "solid", "centre", so.centre,
+                   f"each coordinate must be in the box [0, {fl.length:g}] cm")
+            return
         # What sets each term, named: a centre is blamed only where some centre would do.
         reach = (f"the solid ({extent:g} cm from its centre: solid.{size[0]}{' / 2' * (size[0] == 'length')}) plus the "
                  f"{self.ib.kernel} kernel's margin of {margin:g} cm ({kernel.width / 2 + 1:g} h, h = fluid.length / "

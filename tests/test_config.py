@@ -402,3 +402,25 @@ def test_a_3d_case_refuses_2_vector_fibres():
     assert cfg.case_from_dict({"fluid": {"dim": 3}, "solid": ball}).solid.params["fibres"] == [[0.0, 0.0, 1.0]]
     flat = {**hgo, "params": {**hgo["params"], "fibres": [[1, 1], [1, -1]]}}
     assert cfg.case_from_dict({"solid": flat}).solid.params["fibres"] == [[1.0, 1.0], [1.0, -1.0]]
+
+
+def test_a_mesh_case_is_not_checked_against_the_disks_radius(tmp_path):
+    """A mesh file's solid fits the box by its own extent (checked where it is read): a small
+    disk near a corner was refused because solid.radius (the disk's, default 0.2) did not fit
+    at its solid.centre. Its centre must lie in the box; the file's extent is still checked."""
+    from fsi.runner import build_structure
+
+    geo = tmp_path / "small.geo"
+    geo.write_text('SetFactory("OpenCASCADE");\nDisk(1) = {0.12, 0.12, 0, 0.05};\n')
+    data = {"fluid": {"n": 64}, "solid": {"shape": "mesh", "mesh_file": str(geo), "centre": [0.12, 0.12],
+                                          "initial": "uniform"}}
+    case = cfg.case_from_dict(data)
+    assert case.solid.radius == 0.2
+    _, X0 = build_structure(case)
+    assert np.max(np.linalg.norm(X0 - 0.12, axis=1)) == pytest.approx(0.9 * 0.05, rel=1e-3)  # compression 0.1
+    with pytest.raises(ConfigError, match=r"^solid\.centre = \(1\.2, 0\.12\) is invalid: each coordinate must be in "
+                                          r"the box \[0, 1\] cm"):
+        cfg.case_from_dict({**data, "solid": {**data["solid"], "centre": [1.2, 0.12]}})
+    geo.write_text('SetFactory("OpenCASCADE");\nDisk(1) = {0.04, 0.12, 0, 0.05};\n')  # past the margin
+    with pytest.raises(ConfigError, match=r"solid\.mesh_file = .*small\.geo"):
+        build_structure(case)
