@@ -32,7 +32,7 @@ from fsi.errors import (EXIT_STATUS, ConfigError, FsiError, InstabilityError, In
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import (PVDCollection, SeriesWriter, lock_folder, make_folder, oscillation_period, read_series,
                     save_snapshot, unlock_folder, write_curve, write_vti)
-from fsi.structures import FESolid, SpringMembrane, enclosed_measure, initial_displacement
+from fsi.structures import FESolid, SpringMembrane, enclosed_measure, initial_displacement, shape_mode
 from fsi.user_code import is_reference
 
 log = logging.getLogger("fsi")
@@ -362,13 +362,6 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
     else:
         u = initial_displacement(X_ref, kind, so.centre, so.radius, so.compression)
     return structure, X_ref + u
-
-
-def shape_mode(X) -> float:
-    """The boundary's quadrupole (second shape mode) about the markers' mean: 0 for a circle,
-    >0 squeezed along x2."""
-    d = X - X.mean(axis=0)
-    return float(np.sum(d[:, 0] ** 2 - d[:, 1] ** 2) / np.sum(d * d))
 
 
 def neighbour_pairs(X: np.ndarray) -> np.ndarray:
@@ -777,7 +770,7 @@ class Run:
                 "kinetic_energy": kin, "dissipated": dissipated,
                 "budget_error": (E + kin + dissipated - E0) / E0 if E0 > 0 else math.nan,
                 "area": area, "area_drift": (area - A0) / A0, "max_speed": speed,
-                "shape": shape_mode(X), "marker_gap": float(np.max(self._gaps(X))) / self.grid.h,
+                "shape": shape_mode(X, self.structure.enclosing), "marker_gap": float(np.max(self._gaps(X))) / self.grid.h,
                 "newton_iterations": iters, "power_structure": p_s,
                 "power_fluid": p_f}
 

@@ -152,15 +152,35 @@ def _users_displacement(X, fn):
     return u
 
 
+def _cones(X, simplices):
+    """The boundary's outward simplices with the points' mean as apex (it cancels; taken as the
+    origin for round-off): their vertices P (F, d, d) about it and signed measures (F,)."""
+    P = X[simplices] - X.mean(axis=0)
+    if X.shape[1] == 2:
+        return P, 0.5 * (P[:, 0, 0] * P[:, 1, 1] - P[:, 1, 0] * P[:, 0, 1])
+    return P, np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2])) / 6.0
+
+
 def enclosed_measure(X: np.ndarray, simplices) -> float:
     """The area (2D) or volume (3D) inside the closed boundary ``simplices`` of points X: its
     segments (a, b), or triangles (a, b, c), each oriented with its normal outward, summing
-    (a x b)/2, or a . (b x c)/6 (the divergence theorem for x/d), about the points' mean (it
-    cancels; taken off for round-off). Exact for the polygon, or polyhedron, whatever its shape
-    or place. NaN without simplices."""
+    (a x b)/2, or a . (b x c)/6 (the divergence theorem for x/d). Exact for the polygon, or
+    polyhedron, whatever its shape or place. NaN without simplices."""
+    return math.nan if simplices is None else float(np.sum(_cones(X, simplices)[1]))
+
+
+def shape_mode(X: np.ndarray, simplices) -> float:
+    """The enclosed region's quadrupole (J11 - J22) / tr J, J its second moments about its
+    centroid: 0 for a circle (a sphere), (a^2 - b^2)/(a^2 + b^2) for an ellipse of semi-axes a
+    along x1 and b along x2, however the boundary's points are spaced. A simplex with apex o
+    has int x x^T = V/((d+1)(d+2)) (sum v v^T + (sum v)(sum v)^T) over its vertices v (o = 0
+    among them). NaN without simplices."""
     if simplices is None:
         return math.nan
-    P = X[simplices] - X.mean(axis=0)
-    if X.shape[1] == 2:
-        return 0.5 * float(np.sum(P[:, 0, 0] * P[:, 1, 1] - P[:, 1, 0] * P[:, 0, 1]))
-    return float(np.sum(np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2])))) / 6.0
+    P, V = _cones(X, simplices)
+    d = X.shape[1]
+    S = P.sum(axis=1)
+    volume, first = V.sum(), (V[:, None] * S).sum(axis=0) / (d + 1)
+    second = np.einsum("f,fvi,fvj->ij", V, P, P) + np.einsum("f,fi,fj->ij", V, S, S)
+    J = second / ((d + 1) * (d + 2)) - np.outer(first, first) / volume
+    return float((J[0, 0] - J[1, 1]) / np.trace(J))

@@ -15,8 +15,8 @@ from fsi.coupling import CoupledSolver
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import oscillation_period, read_series
 from fsi.ib import Markers
-from fsi.runner import build_structure, run_case, shape_mode, stable_dt
-from fsi.structures import SpringMembrane, enclosed_measure, initial_displacement
+from fsi.runner import build_structure, run_case, stable_dt
+from fsi.structures import SpringMembrane, enclosed_measure, initial_displacement, shape_mode
 from fsi.studies import collagen
 
 
@@ -495,13 +495,38 @@ def test_membrane_forces_on_a_circle_match_the_closed_form():
     assert membrane.energy() == pytest.approx(0.5 * K * M * (2 * R * math.sin(ds / 2)) ** 2 / ds, rel=1e-12)
 
 
-def test_shape_mode_of_an_ellipse_has_its_sign():
+def test_shape_mode_of_an_ellipse_has_its_sign_however_its_boundary_is_spaced(tmp_path):
     """The series' shape column: (a^2 - b^2)/(a^2 + b^2) for an ellipse of semi-axes a (along x)
-    and b, sampled at uniform parameter; negative when it is longer along y."""
+    and b, negative when it is longer along y; from the enclosed region's second moments, so
+    the same for a mesh whose boundary nodes are h/8 apart on one side and h/2 on the other
+    (the markers' own quadrupole gave such a circle 0.0486); in 3D (J11 - J22)/tr J."""
+    from fsi.solid import ball_mesh, load_mesh
+
     s = np.arange(50) * 2 * math.pi / 50
     for a, b in ((0.35, 0.2), (0.2, 0.35)):
         X = np.column_stack([0.5 + a * np.cos(s), 0.5 + b * np.sin(s)])
-        assert shape_mode(X) == pytest.approx((a * a - b * b) / (a * a + b * b), rel=1e-12)
+        assert shape_mode(X, SpringMembrane(X, 1.0).enclosing) == pytest.approx((a * a - b * b) / (a * a + b * b),
+                                                                                rel=1e-12)
+    geo = tmp_path / "graded.geo"
+    fine, coarse = 1 / 512, 1 / 128
+    ring = [(0, fine), (45, fine), (90, coarse), (180, coarse), (270, coarse), (315, fine)]
+    geo.write_text(f"Point(1) = {{0.5, 0.5, 0, {coarse}}};\n" + "".join(
+        f"Point({k + 2}) = {{{0.5 + 0.2 * math.cos(math.radians(t))!r}, {0.5 + 0.2 * math.sin(math.radians(t))!r}, 0, "
+        f"{size}}};\n" for k, (t, size) in enumerate(ring)) + "".join(
+        f"Circle({k + 1}) = {{{k + 2}, 1, {(k + 1) % 6 + 2}}};\n" for k in range(6))
+        + "Curve Loop(1) = {1, 2, 3, 4, 5, 6};\nPlane Surface(1) = {1};\n")
+    from fsi.solid import NeoHookean, QuasiStaticSolid
+
+    solid = QuasiStaticSolid(load_mesh(geo), NeoHookean(E=1.0, nu=0.3))
+    X, rows = solid.boundary_points, solid.enclosing_simplices
+    gap = np.linalg.norm(np.diff(X[rows], axis=1)[:, 0], axis=1)
+    assert gap.max() / gap.min() > 3  # graded indeed
+    assert abs(shape_mode(X, rows)) < 1e-4
+    squeezed = X + initial_displacement(X, "ellipse", (0.5, 0.5), 0.2, 0.1)
+    assert shape_mode(squeezed, rows) == pytest.approx((1 - 0.81) / (1 + 0.81), rel=1e-3)
+    ball = QuasiStaticSolid(ball_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, spacing=0.04), NeoHookean(E=1.0, nu=0.3))
+    Y = ball.boundary_points + initial_displacement(ball.boundary_points, "ellipse", (0.5, 0.5, 0.5), 0.2, 0.1)
+    assert shape_mode(Y, ball.enclosing_simplices) == pytest.approx((1 - 0.81) / (2 + 0.81), rel=2e-2)
 
 
 def test_the_seed_pre_deformation_and_its_band_edge():

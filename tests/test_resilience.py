@@ -25,8 +25,8 @@ from fsi import checkpoint
 from fsi import config as cfg
 from fsi.errors import ConfigError, FsiError, InstabilityError, SolidSolveError
 from fsi.io import read_series
-from fsi.runner import COLUMNS, Run, build_structure, run_case, shape_mode, stable_dt
-from fsi.structures import enclosed_measure
+from fsi.runner import COLUMNS, Run, build_structure, run_case, stable_dt
+from fsi.structures import enclosed_measure, shape_mode
 from fsi.studies import collagen
 
 MPIRUN = ["mpirun", "-n", "2"]
@@ -912,7 +912,7 @@ def test_a_series_row_is_of_the_midpoint_configuration(tmp_path):
     assert s["t"][-1] == pytest.approx(run.solver.t - 0.5 * run.dt, rel=1e-12)
     area = run.structure.enclosing
     assert s["area"][-1] == pytest.approx(enclosed_measure(Xh, area), rel=1e-12)
-    assert s["shape"][-1] == pytest.approx(shape_mode(Xh), rel=1e-12, abs=1e-15)
+    assert s["shape"][-1] == pytest.approx(shape_mode(Xh, area), rel=1e-12, abs=1e-15)
     assert s["area"][-1] != pytest.approx(enclosed_measure(run.solver.X, area), rel=1e-12)
 
 
