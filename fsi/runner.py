@@ -364,6 +364,15 @@ def build_structure(case: cfg.Case, comm=None, material=None, initial=None):
     return structure, X_ref + u
 
 
+def ratio_at(when, t, r):
+    """E/E0 ``r`` interpolated at time ``when`` between the series' rows at ``t``; NaN unless they
+    bracket it within a tenth of it (a membrane's step of 6 ms gave 0.28 ms the t = 0 row's 1)."""
+    k = int(np.searchsorted(t, when))
+    if k >= len(t) or (t[k] > when and (k == 0 or t[k] - t[k - 1] > 0.1 * when)):
+        return math.nan
+    return float(np.interp(when, t, r))
+
+
 def neighbour_pairs(X: np.ndarray) -> np.ndarray:
     """Each marker with its nearest neighbours in the reference configuration (dim of them):
     the pairs whose separation the leak guard watches."""
@@ -967,7 +976,7 @@ class Run:
                 "name": self.case.name, "n": fl.n, "dt": self.dt, "steps": s.step_index, "markers": len(s.X),
                 "dt_since_step": self._dt_since[0],  # 0; or where a resume changed dt: the earlier steps took another
                 "E0": self.E0, "period": oscillation_period(t, d["shape"]),
-                "ratio_028ms": float(np.interp(0.28e-3, t, r)) if t[-1] >= 0.28e-3 else math.nan,
+                "ratio_028ms": ratio_at(0.28e-3, t, r),
                 "ratio_end": float(r[-1]),
                 "area_drift_end": float(d["area_drift"][-1]),  # at the last row's time, as ratio_end
                 "wall_seconds": self._wall(),

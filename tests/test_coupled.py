@@ -817,3 +817,22 @@ def test_the_series_ends_with_the_last_step_whatever_its_cadence(tmp_path):
     for k in s:
         assert np.array_equal(s[k], full[k][s["step"].astype(int)], equal_nan=True), k
     assert summary["ratio_end"] == full["energy_ratio"][-1] and summary["area_drift_end"] == full["area_drift"][-1]
+
+
+def test_e_over_e0_at_028ms_needs_rows_that_resolve_it(tmp_path):
+    """The summary's E/E0 at 0.28 ms interpolates between the rows around it only when they lie
+    within 0.028 ms of each other: a membrane's first row after t = 0 at ~1 ms gave the t = 0
+    row's 1.0000 as 'E/E0 0.28ms'. Now '-', and the table says why."""
+    from fsi.runner import ratio_at
+    from fsi.studies.batch import summary_table
+
+    t = np.array([0.0, 0.1e-3, 0.27e-3, 0.29e-3, 0.5e-3])
+    r = np.array([1.0, 0.9, 0.8, 0.6, 0.5])
+    assert ratio_at(0.28e-3, t, r) == pytest.approx(0.7, rel=1e-12)
+    assert ratio_at(0.29e-3, t, r) == 0.6  # at a row, whatever the gap before it
+    assert math.isnan(ratio_at(0.28e-3, t[[0, 1, 4]], r[[0, 1, 4]]))  # 0.1 .. 0.5 ms: too far apart
+    assert math.isnan(ratio_at(0.6e-3, t, r))  # past the end
+    summary = run_case(membrane_case(t_end=0.01), tmp_path)
+    assert summary["dt"] > 1e-3 and math.isnan(summary["ratio_028ms"])
+    assert "E/E0 0.28ms -: the run ends before 0.28 ms, or its rows are more than 0.028 ms apart there" in (
+        summary_table([summary]))

@@ -243,7 +243,7 @@ def summary_table(summaries: list[dict], labels: dict[str, str] | None = None) -
     if any(not math.isfinite(s["period"]) for s in summaries):
         rows.append("period -: the run holds under two periods of the shape oscillation (t_end too short)")
     if any(not math.isfinite(s["ratio_028ms"]) for s in summaries):
-        rows.append("E/E0 0.28ms -: the run ends before 0.28 ms")
+        rows.append("E/E0 0.28ms -: the run ends before 0.28 ms, or its rows are more than 0.028 ms apart there")
     for s in summaries:
         if s.get("dt_since_step"):
             rows.append(f"dt *: {labels.get(s['name'], s['name'])} took this dt from step {s['dt_since_step']} on "
