@@ -119,6 +119,11 @@ def test_run_writes_series_fields_and_summary(tmp_path):
 
     summary = tomllib.loads((d / "summary.toml").read_text())  # the end values: the last row's
     assert summary["area_drift_end"] == series["area_drift"][-1] and summary["ratio_end"] == series["energy_ratio"][-1]
+    # The README names every column and every summary key (its paragraph on series.csv).
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    told = readme.split("`series.csv` columns, each at", 1)[1].split("**Long runs.**", 1)[0]
+    named = {w.strip() for quoted in re.findall(r"`([^`]+)`", told) for w in quoted.split(",")}
+    assert set(series) - named == set() and set(summary) - named == set(), (set(series) | set(summary)) - named
 
 
 def test_solid_petsc_options_pass_through(tmp_path):
