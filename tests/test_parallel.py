@@ -100,7 +100,8 @@ def test_an_error_on_one_rank_stops_all_ranks(tmp_path):
 
 
 def test_two_ranks_snapshots_and_fields_equal_serial(tmp_path):
-    """Under MPI the snapshots and the fluid .vti fields hold the gathered global velocity."""
+    """Under MPI the snapshots and the fluid .vti fields hold the gathered global velocity; the
+    solid's triangles come in one order on any number of ranks (they came in the partition's)."""
     case = cfg.case_from_dict(cfg.apply_overrides(
         collagen.case_data(collagen.TABLE1[0], quick=True),
         ["fluid.n=32", "time.t_end=0.02e-3", "output.fields=true", "output.snapshot_times=[0.0, 0.01e-3]"]))
@@ -110,7 +111,8 @@ def test_two_ranks_snapshots_and_fields_equal_serial(tmp_path):
     for k in range(2):
         with np.load(tmp_path / "serial" / f"snapshot_{k:03d}.npz") as a, \
                 np.load(tmp_path / "mpi" / f"snapshot_{k:03d}.npz") as b:
-            for key in ("velocity", "vorticity", "markers"):
+            assert np.array_equal(a["triangles"], b["triangles"])
+            for key in ("velocity", "vorticity", "markers", "points", "von_mises"):
                 assert a[key].shape == b[key].shape, key
                 assert np.max(np.abs(a[key] - b[key])) <= 1e-10 * max(np.max(np.abs(a[key])), 1e-300), key
         assert (tmp_path / "mpi" / "fields" / f"fluid_{k:03d}.vti").exists()

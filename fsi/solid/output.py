@@ -113,7 +113,8 @@ class SolidOutput:
 
 def plot_data(solid):
     """{"points": (Nv, 2) deformed, "triangles": (Nc, 3), "von_mises": (Nc,)} on rank 0
-    (None elsewhere). Vertices are numbered by the mesh's input (gmsh) node index."""
+    (None elsewhere). Vertices are numbered by the mesh's input (gmsh) node index, triangles
+    ordered by theirs: the same arrays on any number of ranks."""
     if solid.dim != 2:
         raise ValueError("plot_data is for 2D solids")
     f = _fields(solid)
@@ -139,5 +140,9 @@ def plot_data(solid):
     nodes, inverse = np.unique(tri_g.ravel(), return_inverse=True)
     points = np.zeros((len(nodes), 2))
     points[inverse] = xy
-    return {"points": points, "triangles": inverse.reshape(-1, 3).astype(np.int64),
-            "von_mises": vm}
+    # The triangles in an order of their own, not the partition's: each from its least vertex
+    # (its orientation kept), then by their vertices.
+    tri = inverse.reshape(-1, 3).astype(np.int64)
+    tri = np.take_along_axis(tri, (np.argmin(tri, axis=1)[:, None] + np.arange(3)) % 3, axis=1)
+    order = np.lexsort(tri.T[::-1])
+    return {"points": points, "triangles": tri[order], "von_mises": vm[order]}
