@@ -32,7 +32,8 @@ from fsi.errors import (EXIT_STATUS, ConfigError, FsiError, InstabilityError, In
 from fsi.fluid import NavierStokes, PeriodicGrid
 from fsi.io import (PVDCollection, SeriesWriter, lock_folder, make_folder, oscillation_period, read_series,
                     save_snapshot, unlock_folder, write_curve, write_vti)
-from fsi.structures import FESolid, SpringMembrane, enclosed_measure, initial_displacement, shape_mode
+from fsi.structures import (FESolid, SpringMembrane, boundary_measure, enclosed_measure, initial_displacement,
+                            shape_mode)
 from fsi.user_code import is_reference
 
 log = logging.getLogger("fsi")
@@ -235,8 +236,9 @@ def _warn_odd_choices(case: cfg.Case) -> None:
         _warn_narrow(case, 2 * so.radius, "diameter 2 solid.radius")
 
 
-def _warn_narrow(case: cfg.Case, size: float, what: str) -> None:
-    """Warn when the solid (``size`` cm across, ``what`` says how measured) is narrower than the kernel."""
+def _warn_narrow(case: cfg.Case, size: float, what: str) -> bool:
+    """Warn when the solid (``size`` cm across, ``what`` says how measured) is narrower than the
+    kernel; whether it did."""
     from fsi.ib import KERNELS
 
     width = KERNELS[case.ib.kernel].width * case.fluid.h
@@ -244,6 +246,7 @@ def _warn_narrow(case: cfg.Case, size: float, what: str) -> None:
         log.warning("%s: the solid's %s = %g cm is below the kernel's width (%d h = %g cm): the fluid sees it "
                     "smeared over the kernel; refine fluid.n%s", case.name, what, size, KERNELS[case.ib.kernel].width,
                     width, " (or is the mesh in other units than cm?)" if case.solid.shape == "mesh" else "")
+    return size < width
 
 
 def case_material(case: cfg.Case, comm=None):
@@ -520,8 +523,13 @@ class Run:
             raise FsiError(f"--resume {self.out}: the checkpoint was written with another solid's mesh ({moved}); "
                            f"resume with the mesh it was run with{mesh}, or start the case afresh (fsi run -o)")
         if fe and self.rank == 0 and not resume:  # (the run it continues said them)
-            if case.solid.shape == "mesh":
-                _warn_narrow(case, float(np.min(np.ptp(ref, axis=0))), "narrowest extent (its mesh file's)")
+            if case.solid.shape == "mesh":  # its box's narrowest side, else its diameter (a rotated strip, a ring)
+                d, simplices = fl.dim, self.structure.enclosing
+                diameter = (2 * d * enclosed_measure(ref, simplices) / boundary_measure(ref, simplices)
+                            if simplices is not None else math.inf)
+                if not _warn_narrow(case, float(np.min(np.ptp(ref, axis=0))), "narrowest extent (its mesh file's)"):
+                    _warn_narrow(case, diameter, f"diameter {2 * d} {'area / perimeter' if d == 2 else 'volume / surface'} "
+                                                 f"(its mesh file's; a strip's: twice its width)")
             # Positions returned for displacements: u(X) = x, near X itself, so X + u is near 2 X.
             near = float(np.max(np.linalg.norm(X0 - 2 * ref, axis=1))) if callable(self._initial) else math.inf
             size = float(np.max(np.ptp(ref, axis=0)))

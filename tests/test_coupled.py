@@ -394,6 +394,28 @@ def test_a_mesh_in_other_units_and_positions_for_displacements_are_warned_about(
             "I: the solid's narrowest extent (its mesh file's) = 0.004 cm is below the kernel's width (4 h = 0.125 "
             "cm): the fluid sees it smeared over the kernel; refine fluid.n (or is the mesh in other units than cm?)"]
         caplog.clear()
+        # Narrow across, though not along the axes: a strip at 45 degrees, a ring's wall (a box
+        # of their own); their diameter 4 area / perimeter says so (a strip's: twice its width).
+        occ = 'SetFactory("OpenCASCADE");\n'
+        for name, text, diameter in (
+                ("strip", occ + "Rectangle(1) = {0.3, 0.495, 0, 0.4, 0.01};\n"
+                                "Rotate {{0, 0, 1}, {0.5, 0.5, 0}, Pi/4} {Surface{1};}\n", 4 * 0.004 / 0.82),
+                ("ring", occ + "Disk(1) = {0.5, 0.5, 0, 0.2};\nDisk(2) = {0.5, 0.5, 0, 0.195};\n"
+                               "BooleanDifference{Surface{1}; Delete;}{Surface{2}; Delete;}\n", 0.01),
+                ("square", occ + "Rectangle(1) = {0.35, 0.35, 0, 0.3, 0.3};\n", None)):
+            (tmp_path / f"{name}.geo").write_text(text)
+            case = cfg.case_from_dict({**base, "solid": {**base["solid"], "shape": "mesh",
+                                                         "mesh_file": str(tmp_path / f"{name}.geo")}})
+            with Run(case, tmp_path / name):
+                pass
+            told = [r.message for r in caplog.records if "kernel's width" in r.message]
+            if diameter is None:
+                assert told == [], told
+                continue
+            assert len(told) == 1 and told[0].startswith(
+                "I: the solid's diameter 4 area / perimeter (its mesh file's; a strip's: twice its width) = "), told
+            assert float(told[0].split(" = ")[1].split(" cm")[0]) == pytest.approx(diameter, rel=0.02), told
+            caplog.clear()
         case = collagen_case(n=32, t_end=3e-5)
         for name, u in (("positions", lambda X: 0.95 * (X - 0.5) + 0.5), ("displacement", lambda X: 0.05 * (0.5 - X)),
                         ("stretch", lambda X: np.column_stack([1.1 * (X[:, 0] - 0.5), 0 * X[:, 1]])),
