@@ -872,8 +872,9 @@ def test_a_mesh_file_outside_the_box_or_of_another_dimension_is_refused(tmp_path
     (tmp_path / "inside.geo").write_text('SetFactory("OpenCASCADE");\nDisk(1) = {0.5, 0.5, 0, 0.2};\n'
                                          "Physical Surface(1) = {1};\n")
     margin = 3 * (1 / 32)  # peskin4: (4 / 2 + 1) h at n = 32
-    for name, said in ((cook, rf"its geometry spans \[0, 48\] x \[0, 60\], outside \[{margin:.6g}, {1 - margin:.6g}\]"),
-                       (tmp_path / "half.geo", r"its geometry spans \[-0.2, 0.2\] x \[0.3, 0.7\], outside"),
+    within = rf"; along each axis it must lie within \[{margin:.6g}, {1 - margin:.6g}\]"
+    for name, said in ((cook, r"its geometry spans \[0, 48\] x \[0, 60\]" + within),
+                       (tmp_path / "half.geo", r"its geometry spans \[-0.2, 0.2\] x \[0.3, 0.7\]" + within),
                        (tmp_path / "box.geo", r"its geometry is 3D, the case 2D \(fluid.dim\)")):
         case = collagen_case('solid.shape="mesh"', f'solid.mesh_file="{name}"', 'solid.initial="uniform"')
         with pytest.raises(ConfigError, match=rf"^solid.mesh_file = '{re.escape(str(name))}': {said}"):

@@ -1231,6 +1231,28 @@ def test_a_curved_mesh_is_refused(tmp_path):
     with _gmsh_disk(0.1) as gmsh:
         gmsh.model.mesh.setOrder(2)
         gmsh.write(str(tmp_path / "curved.msh"))
-    with pytest.raises(ConfigError, match=r"^the solid's mesh has curved cells \(a degree-2 geometry, e\.g\. gmsh's "
-                                          r"Mesh\.ElementOrder = 2\): fsi's solid takes straight-sided ones"):
-        QuasiStaticSolid(load_mesh(tmp_path / "curved.msh", comm=MPI.COMM_SELF), NeoHookean(E=1e6, nu=0.3))
+    said = r"curved cells \(a degree-2 geometry, e\.g\. gmsh's Mesh\.ElementOrder = 2\): fsi's solid takes straight-sided"
+    with pytest.raises(ConfigError, match=f"^mesh {re.escape(str(tmp_path / 'curved.msh'))}: it has {said}"):
+        load_mesh(tmp_path / "curved.msh", comm=MPI.COMM_SELF)  # named with its file, before dolfinx reads it
+    with _gmsh_disk(0.1) as gmsh:
+        gmsh.model.mesh.setOrder(2)
+        gmsh.model.addPhysicalGroup(2, [1], 1)
+        m = compat.model_to_mesh(gmsh.model, MPI.COMM_SELF, 0, 2)[0]  # a dolfinx mesh of one's own
+    with pytest.raises(ConfigError, match=f"^the solid's mesh has {said}"):
+        QuasiStaticSolid(m, NeoHookean(E=1e6, nu=0.3))
+
+
+def test_a_msh_whose_physical_groups_miss_its_domain_is_told_how(tmp_path):
+    """gmsh saves only the elements of physical groups: a .msh with a Physical Curve and no
+    Physical Surface holds line cells alone. The refusal says why and what to do."""
+    geo = tmp_path / "d.geo"
+    geo.write_text('SetFactory("OpenCASCADE");\nDisk(1) = {0.5, 0.5, 0, 0.2};\nPhysical Curve(5) = {1};\n')
+    with _gmsh_disk(0.1) as gmsh:
+        gmsh.clear()
+        gmsh.open(str(geo))
+        gmsh.model.mesh.generate(2)
+        gmsh.write(str(tmp_path / "d.msh"))
+    with pytest.raises(ConfigError, match=r"^mesh .*d\.msh: it has 1D cells in 2D space: .* \(gmsh saves only its physical "
+                                          r"groups' elements, and this file's are all of lower dimension: give the "
+                                          r"domain a Physical Surface, or save it with Mesh\.SaveAll = 1\)$"):
+        load_mesh(tmp_path / "d.msh", comm=MPI.COMM_SELF)

@@ -37,6 +37,10 @@ class SolidMesh:
         return getattr(self.__dict__["mesh"], name)
 
 
+_CURVED = ("has curved cells (a degree-{order} geometry, e.g. gmsh's Mesh.ElementOrder = {order}): fsi's solid "
+           "takes straight-sided ones (order 1)")
+
+
 def as_solid_mesh(mesh):
     if not isinstance(mesh, SolidMesh):
         if not (hasattr(mesh, "topology") and hasattr(mesh, "geometry")):
@@ -48,8 +52,7 @@ def as_solid_mesh(mesh):
         raise ConfigError(f"the solid's mesh {problem}")
     order = mesh.mesh.geometry.cmap.degree
     if order != 1:  # under a P1 displacement its curved cells fail the patch test (1.2% off, measured)
-        raise ConfigError(f"the solid's mesh has curved cells (a degree-{order} geometry, e.g. gmsh's "
-                          f"Mesh.ElementOrder = {order}): fsi's solid takes straight-sided ones (order 1)")
+        raise ConfigError(f"the solid's mesh {_CURVED.format(order=order)}")
     return mesh
 
 
@@ -354,8 +357,8 @@ def _within(gmsh, box):
     tol = 1e-6 * (hi - lo)  # OpenCASCADE pads its bounding boxes by 1e-7
     if bb[0].min() < lo - tol or bb[1].max() > hi + tol:
         spans = " x ".join(f"[{a:.6g}, {b:.6g}]" for a, b in bb.T)
-        raise _Outside(f"its geometry spans {spans}, outside [{lo:.6g}, {hi:.6g}] in every direction (the box "
-                       f"less the kernel's margin): place it in the box, in the case's units (cm)")
+        raise _Outside(f"its geometry spans {spans}; along each axis it must lie within [{lo:.6g}, {hi:.6g}] (the "
+                       f"box less the kernel's margin): place it in the box, in the case's units (cm)")
 
 
 def load_mesh(path, comm=None, gdim=None, spacing=None, box=None, name=None):
@@ -412,11 +415,19 @@ def load_mesh(path, comm=None, gdim=None, spacing=None, box=None, name=None):
         cells = max((d for d in (1, 2, 3) if len(gmsh.model.mesh.getElementTypes(d))), default=0)
         if not cells:
             raise _Outside("it has no cells")
+        types = gmsh.model.mesh.getElementTypes(cells)
         kinds = sorted({gmsh.model.mesh.getElementProperties(t)[0].split()[0].lower()
-                        for t in gmsh.model.mesh.getElementTypes(cells)})  # "triangle", "quadrilateral", ...
+                        for t in types})  # "triangle", "quadrilateral", ...
         problem = next(filter(None, (cell_problem(k, cells, gdim) for k in kinds)), None)
+        if problem and cells < gdim and ext == ".msh" and gmsh.model.getPhysicalGroups():
+            problem += (f" (gmsh saves only its physical groups' elements, and this file's are all of lower "
+                        f"dimension: give the domain a Physical {'Surface' if gdim == 2 else 'Volume'}, or save it "
+                        f"with Mesh.SaveAll = 1)")
         if problem:
             raise _Outside(f"it {problem}")
+        order = max(gmsh.model.mesh.getElementProperties(t)[2] for t in types)
+        if order != 1:
+            raise _Outside(f"it {_CURVED.format(order=order)}")
         top = gmsh.model.getDimension()
         if not gmsh.model.getPhysicalGroups(top):
             # No cell tags (a .geo without Physical Surface, a meshio file without gmsh:physical):
