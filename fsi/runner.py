@@ -249,6 +249,25 @@ def _warn_narrow(case: cfg.Case, size: float, what: str) -> bool:
     return size < width
 
 
+def _warn_own_mesh(case: cfg.Case, ref: np.ndarray, seed: bool) -> None:
+    """What a mesh file's boundary ``ref`` shows that the run will not: nodes that coincide (a
+    mesh not conforming there), and the seed's state on a boundary that is not its disk."""
+    so = case.solid
+    size = float(np.max(np.ptp(ref, axis=0)))
+    twins = len(cKDTree(ref).query_pairs(1e-9 * size))
+    if twins:
+        log.warning("%s: %d pairs of the mesh file's boundary nodes coincide: it is not conforming there (parts "
+                    "meshed apart that touch), so each side is a boundary of its own, and the parts are bodies in "
+                    "contact, not one solid", case.name, twins)
+    r = np.linalg.norm(ref - np.asarray(so.centre), axis=1)
+    if seed and np.max(np.abs(r - so.radius)) > 0.05 * so.radius:
+        log.warning("%s: solid.initial = \"seed\" is the seed's pre-deformation of the disk of solid.centre = %s and "
+                    "solid.radius = %g (a squeeze along x2 where |X2 - c2| >= r/sqrt 2, none nearer); this mesh's "
+                    "boundary lies %.3g to %.3g cm from that centre, and the bands may fold it: set solid.centre and "
+                    "solid.radius to its disk, or use \"ellipse\" or \"uniform\" (affine, for any shape), or a u(X) "
+                    "of your own", case.name, list(so.centre), so.radius, r.min(), r.max())
+
+
 def case_material(case: cfg.Case, comm=None):
     """The case's solid.material as a Material: a built-in made with solid.E and solid.nu, or
     the user's own ("file.py:name"), with solid.params, its psi checked (fsi.solid.check_material:
@@ -530,6 +549,7 @@ class Run:
                 if not _warn_narrow(case, float(np.min(np.ptp(ref, axis=0))), "narrowest extent (its mesh file's)"):
                     _warn_narrow(case, diameter, f"diameter {2 * d} {'area / perimeter' if d == 2 else 'volume / surface'} "
                                                  f"(its mesh file's; a strip's: twice its width)")
+                _warn_own_mesh(case, ref, seed=self._caller_initial is None and case.solid.initial == "seed")
             # Positions returned for displacements: u(X) = x, near X itself, so X + u is near 2 X.
             near = float(np.max(np.linalg.norm(X0 - 2 * ref, axis=1))) if callable(self._initial) else math.inf
             size = float(np.max(np.ptp(ref, axis=0)))

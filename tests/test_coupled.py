@@ -6,6 +6,7 @@ and run by `make test-full`.
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -858,3 +859,42 @@ def test_e_over_e0_at_028ms_needs_rows_that_resolve_it(tmp_path):
     assert summary["dt"] > 1e-3 and math.isnan(summary["ratio_028ms"])
     assert "E/E0 0.28ms -: the run ends before 0.28 ms, or its rows are more than 0.028 ms apart there" in (
         summary_table([summary]))
+
+
+def test_a_mesh_files_boundary_is_checked_for_what_the_run_would_not_see(tmp_path, caplog):
+    """Two things a mesh file's boundary shows at set-up: nodes that coincide (two rectangles
+    sharing an edge, not fragmented: two bodies in contact, not one solid), and the seed's
+    state on a boundary that is not the disk of solid.centre and solid.radius (on an L its
+    bands fold the boundary back, inverting cells: its set-up then fails, the warning said
+    first). Both warned about; the conforming mesh and the disk not."""
+    import logging
+
+    from fsi.errors import SolidSolveError
+    from fsi.runner import Run
+
+    occ = 'SetFactory("OpenCASCADE");\n'
+    halves = occ + "Rectangle(1) = {0.3, 0.4, 0, 0.2, 0.2};\nRectangle(2) = {0.5, 0.4, 0, 0.2, 0.2};\n"
+    meshes = {"split": (halves, "uniform"), "joined": (halves + "BooleanFragments{Surface{1, 2}; Delete;}{}\n", "uniform"),
+              "ell": (occ + "Rectangle(1) = {0.3, 0.3, 0, 0.4, 0.15};\nRectangle(2) = {0.3, 0.3, 0, 0.15, 0.4};\n"
+                            "BooleanUnion{Surface{1}; Delete;}{Surface{2}; Delete;}\n", "seed"),
+              "disk": (occ + "Disk(1) = {0.5, 0.5, 0, 0.2};\n", "seed")}
+    base = cfg.case_to_dict(collagen_case(n=32, t_end=3e-5))
+    told = {}
+    for name, (text, initial) in meshes.items():
+        (tmp_path / f"{name}.geo").write_text(text)
+        case = cfg.case_from_dict({**base, "solid": {**base["solid"], "shape": "mesh", "initial": initial,
+                                                     "mesh_file": str(tmp_path / f"{name}.geo")}})
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="fsi"):
+            try:
+                with Run(case, tmp_path / name):
+                    pass
+            except SolidSolveError as e:  # the L folded by the seed's bands: the warning came first
+                assert name == "ell" and "step 0, t = 0: the initial deformation" in str(e), e
+        told[name] = [r.message for r in caplog.records if "coincide" in r.message or "pre-deformation" in r.message]
+    assert told["joined"] == told["disk"] == []
+    assert len(told["split"]) == 1 and re.match(r"I: \d+ pairs of the mesh file's boundary nodes coincide: it is not "
+                                                r"conforming there", told["split"][0]), told
+    assert len(told["ell"]) == 1 and told["ell"][0].startswith(
+        'I: solid.initial = "seed" is the seed\'s pre-deformation of the disk of solid.centre = [0.5, 0.5] and '
+        "solid.radius = 0.2"), told
