@@ -842,7 +842,7 @@ class Run:
         v_nodes = ops.at_nodes(v, ops.offsets)
         vort = ops.at_nodes(vort.reshape((-1,) + v.shape[1:]), ops.vorticity_offsets()).reshape(vort.shape)
         arrays = {"t": t, "markers": X, "speed": np.sqrt(np.sum(v_nodes * v_nodes, axis=0)), "vorticity": vort,
-                  "velocity": v, "offsets": ops.offsets}
+                  "velocity": v, "offsets": ops.offsets, "h": self.grid.h}
         if plot is not None:
             arrays.update(points=plot["points"], triangles=plot["triangles"], von_mises=plot["von_mises"])
         save_snapshot(self.out / f"snapshot_{k:03d}.npz", **arrays)

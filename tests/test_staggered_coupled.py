@@ -336,5 +336,6 @@ def test_staggered_run_writes_node_speed_and_face_velocity(tmp_path):
     snap = load_snapshots(tmp_path)[-1]
     v = r.ns._v_half  # the last step's v^{n+1/2}, the snapshot's
     assert np.array_equal(snap["velocity"], v) and np.array_equal(snap["offsets"], r.ns.ops.offsets)
+    assert snap["h"] == r.grid.h == c.fluid.length / c.fluid.n  # the grid, without case.toml
     nodes = r.ns.ops.at_nodes(v, r.ns.ops.offsets)
     assert np.array_equal(snap["speed"], np.sqrt(np.sum(nodes * nodes, axis=0)))
