@@ -320,12 +320,15 @@ def _drop_unused_nodes(gmsh, top):
     tagged = {t for g in gmsh.model.getPhysicalGroups(top) for t in gmsh.model.getEntitiesForPhysicalGroup(top, g[1])}
     used = np.unique(np.concatenate([np.asarray(n, dtype=np.int64) for t in tagged
                                      for n in gmsh.model.mesh.getElements(top, t)[2]] or [np.zeros(0, np.int64)]))
+    cleared = False
     for d in range(top, -1, -1):  # from the top: a boundary's mesh stays while its entity's does
         idle = [(d, t) for _, t in gmsh.model.getEntities(d) if not (d == top and t in tagged)
                 and not np.isin(gmsh.model.mesh.getNodes(d, t, includeBoundary=False)[0], used).any()]
         if idle:
             gmsh.model.mesh.clear(idle)
-    gmsh.model.mesh.renumberNodes()
+            cleared = True
+    if cleared:  # (else the nodes keep their numbers: the same mesh, partition and results as before)
+        gmsh.model.mesh.renumberNodes()
     stray = len(gmsh.model.mesh.getNodes()[0]) - len(used)
     if stray:
         raise _Outside(f"{stray} of its nodes belong to no cell, among the cells' own; remove them")
