@@ -427,10 +427,11 @@ class Case:
                f"{tuple(k for k, v in _KERNEL_REGISTRY.items() if not v.staggered_only)}")
         margin = kernel_margin(self)
         if so.kind == "fe" and so.shape == "mesh":  # not solid.radius's disk: the file's own extent, where
-            # it is read (fsi.solid.load_mesh, against the box less this margin); the centre (of
-            # the built-in initial states) in the box
-            _check(all(0 <= c <= fl.length for c in so.centre), "solid", "centre", so.centre,
-                   f"each coordinate must be in the box [0, {fl.length:g}] cm")
+            # it is read (fsi.solid.load_mesh, against the box less this margin); the centre that
+            # a built-in initial state deforms about, in the box
+            _check(so.initial not in ("seed", "ellipse", "uniform") or all(0 <= c <= fl.length for c in so.centre),
+                   "solid", "centre", so.centre, f"each coordinate must be in the box [0, {fl.length:g}] cm (the "
+                   f"centre solid.initial = {so.initial!r} deforms about)")
             return
         # What sets each term, named: a centre is blamed only where some centre would do.
         reach = (f"the solid ({extent:g} cm from its centre: solid.{size[0]}{' / 2' * (size[0] == 'length')}) plus the "

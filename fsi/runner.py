@@ -534,6 +534,11 @@ class Run:
                                f"and stress at a test deformation differ); resume with the one it was run with")
         ref = self.structure.reference_positions
         then = resumed[1].get("reference") if resume else None
+        if resume and then is None and self.rank == 0:
+            log.warning("%s: the checkpoint is an older fsi's: its series' area and shape rows were computed from "
+                        "the boundary points about solid.centre; the rows from here on are from the boundary's "
+                        "facets (the seed case's shape about 1.4x the older), so the summary's period mixes the "
+                        "two: run the case afresh for one", case.name)
         if then is not None and not (then.shape == ref.shape and np.allclose(then, ref, rtol=0, atol=1e-12 * np.ptp(ref))):
             # The same path may hold another mesh now (the case records the path alone).
             moved = (f"its {then.shape[0]} markers moved by up to {np.max(np.abs(then - ref)):.3g} cm" if

@@ -178,11 +178,12 @@ def boundary_measure(X: np.ndarray, simplices) -> float:
 
 
 def shape_mode(X: np.ndarray, simplices) -> float:
-    """The enclosed region's quadrupole (J11 - J22) / tr J, J its second moments about its
-    centroid: 0 for a circle (a sphere), (a^2 - b^2)/(a^2 + b^2) for an ellipse of semi-axes a
-    along x1 and b along x2, however the boundary's points are spaced. A simplex with apex o
-    has int x x^T = V/((d+1)(d+2)) (sum v v^T + (sum v)(sum v)^T) over its vertices v (o = 0
-    among them). NaN without simplices."""
+    """The enclosed region's quadrupole in the x1-x2 plane, (J11 - J22) / (J11 + J22), J its
+    second moments about its centroid: 0 for a circle (a sphere, a cylinder along x3),
+    (a^2 - b^2)/(a^2 + b^2) for an ellipse (ellipsoid) of semi-axes a along x1 and b along x2,
+    however the boundary's points are spaced (several bodies: their arrangement's too). A
+    simplex with apex o has int x x^T = V/((d+1)(d+2)) (sum v v^T + (sum v)(sum v)^T) over its
+    vertices v (o = 0 among them). NaN without simplices."""
     if simplices is None:
         return math.nan
     P, V = _cones(X, simplices)
@@ -191,4 +192,4 @@ def shape_mode(X: np.ndarray, simplices) -> float:
     volume, first = V.sum(), (V[:, None] * S).sum(axis=0) / (d + 1)
     second = np.einsum("f,fvi,fvj->ij", V, P, P) + np.einsum("f,fi,fj->ij", V, S, S)
     J = second / ((d + 1) * (d + 2)) - np.outer(first, first) / volume
-    return float((J[0, 0] - J[1, 1]) / np.trace(J))
+    return float((J[0, 0] - J[1, 1]) / (J[0, 0] + J[1, 1]))

@@ -407,7 +407,8 @@ def test_a_3d_case_refuses_2_vector_fibres():
 def test_a_mesh_case_is_not_checked_against_the_disks_radius(tmp_path):
     """A mesh file's solid fits the box by its own extent (checked where it is read): a small
     disk near a corner was refused because solid.radius (the disk's, default 0.2) did not fit
-    at its solid.centre. Its centre must lie in the box; the file's extent is still checked."""
+    at its solid.centre. The centre a built-in state deforms about must lie in the box (with
+    solid.initial = "none" nothing uses it); the file's extent is still checked."""
     from fsi.runner import build_structure
 
     geo = tmp_path / "small.geo"
@@ -419,8 +420,11 @@ def test_a_mesh_case_is_not_checked_against_the_disks_radius(tmp_path):
     _, X0 = build_structure(case)
     assert np.max(np.linalg.norm(X0 - 0.12, axis=1)) == pytest.approx(0.9 * 0.05, rel=1e-3)  # compression 0.1
     with pytest.raises(ConfigError, match=r"^solid\.centre = \(1\.2, 0\.12\) is invalid: each coordinate must be in "
-                                          r"the box \[0, 1\] cm"):
+                                          r"the box \[0, 1\] cm \(the centre solid\.initial = 'uniform' deforms about\)"):
         cfg.case_from_dict({**data, "solid": {**data["solid"], "centre": [1.2, 0.12]}})
+    small = {"n": 64, "length": 0.3}  # the default centre (0.5, 0.5) outside it: nothing uses it
+    unused = cfg.case_from_dict({**data, "fluid": small, "solid": {**data["solid"], "initial": "none", "centre": [0.5, 0.5]}})
+    assert unused.solid.centre == (0.5, 0.5)
     geo.write_text('SetFactory("OpenCASCADE");\nDisk(1) = {0.04, 0.12, 0, 0.05};\n')  # past the margin
     with pytest.raises(ConfigError, match=r"solid\.mesh_file = .*small\.geo"):
         build_structure(case)

@@ -522,7 +522,7 @@ def test_shape_mode_of_an_ellipse_has_its_sign_however_its_boundary_is_spaced(tm
     """The series' shape column: (a^2 - b^2)/(a^2 + b^2) for an ellipse of semi-axes a (along x)
     and b, negative when it is longer along y; from the enclosed region's second moments, so
     the same for a mesh whose boundary nodes are h/8 apart on one side and h/2 on the other
-    (the markers' own quadrupole gave such a circle 0.0486); in 3D (J11 - J22)/tr J."""
+    (the markers' own quadrupole gave such a circle 0.0486); in 3D the same, in the x1-x2 plane."""
     from fsi.solid import ball_mesh, load_mesh
 
     s = np.arange(50) * 2 * math.pi / 50
@@ -549,7 +549,7 @@ def test_shape_mode_of_an_ellipse_has_its_sign_however_its_boundary_is_spaced(tm
     assert shape_mode(squeezed, rows) == pytest.approx((1 - 0.81) / (1 + 0.81), rel=1e-3)
     ball = QuasiStaticSolid(ball_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, spacing=0.04), NeoHookean(E=1.0, nu=0.3))
     Y = ball.boundary_points + initial_displacement(ball.boundary_points, "ellipse", (0.5, 0.5, 0.5), 0.2, 0.1)
-    assert shape_mode(Y, ball.enclosing_simplices) == pytest.approx((1 - 0.81) / (2 + 0.81), rel=2e-2)
+    assert shape_mode(Y, ball.enclosing_simplices) == pytest.approx((1 - 0.81) / (1 + 0.81), rel=2e-2)
 
 
 def test_the_seed_pre_deformation_and_its_band_edge():

@@ -1334,3 +1334,24 @@ def test_a_full_disk_under_mpirun_says_to_resume_on_as_many_ranks(tmp_path):
         in err, err
     done = run_cli("run", str(path), "--resume", str(out), ranks=2)
     assert done.returncode == 0, done.stderr
+
+
+def test_an_older_checkpoint_is_told_to_mix_the_shape_columns(tmp_path, caplog):
+    """A checkpoint of an fsi before the boundary's facets gave the area and shape columns (it
+    records no reference markers) resumes, with a warning that its rows and the new ones differ
+    in those columns (the summary's period mixes them); a checkpoint of today's does not warn."""
+    import logging
+
+    for name, older in (("today", False), ("older", True)):
+        out = tmp_path / name
+        run_case(membrane_case("time.max_steps=3", "time.t_end=0.02"), out)
+        if older:
+            _edit_checkpoint(out, reference=None)
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="fsi"):
+            run_case(cfg.load_case(out / "case.toml", ["time.max_steps=0"]), out, resume=True)
+        told = [r.message for r in caplog.records if "older fsi's" in r.message]
+        assert told == ([f"{cfg.load_case(out / 'case.toml').name}: the checkpoint is an older fsi's: its series' area "
+                         "and shape rows were computed from the boundary points about solid.centre; the rows from "
+                         "here on are from the boundary's facets (the seed case's shape about 1.4x the older), so "
+                         "the summary's period mixes the two: run the case afresh for one"] if older else []), told

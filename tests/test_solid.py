@@ -985,10 +985,14 @@ def test_a_mesh_with_nodes_no_cell_uses_loads_without_them(tmp_path):
     square = "Point(4) = {0.1, 0.1, 0, 1};\nPoint(5) = {0.2, 0.1, 0, 1};\nPoint(6) = {0.2, 0.2, 0, 1};\n" \
              "Point(7) = {0.1, 0.2, 0, 1};\nLine(3) = {4, 5};\nLine(4) = {5, 6};\nLine(5) = {6, 7};\nLine(6) = {7, 4};\n" \
              "Curve Loop(2) = {3, 4, 5, 6};\nPlane Surface(2) = {2};\n"
-    paths = {"circle": tmp_path / "circle.geo", "two": tmp_path / "two.geo"}
+    paths = {"circle": tmp_path / "circle.geo", "two": tmp_path / "two.geo", "tagged": tmp_path / "tagged.geo"}
     if comm.rank == 0:
         paths["circle"].write_text(circle)
         paths["two"].write_text(circle + square + "Physical Surface(7) = {2};\n")
+        # Tags on what is dropped (the untagged body's boundary, the centre point): kept where
+        # they still mark something, gone where not (an empty tag crashed dolfinx).
+        paths["tagged"].write_text(circle + square + "Physical Surface(7) = {2};\nPhysical Curve(8) = {1, 2, 3};\n"
+                                   "Physical Point(9) = {1};\n")
     comm.barrier()
 
     def area(m):
@@ -998,6 +1002,12 @@ def test_a_mesh_with_nodes_no_cell_uses_loads_without_them(tmp_path):
     n = comm.allreduce(disk.topology.index_map(0).size_local)
     assert area(disk) == pytest.approx(math.pi * 0.04, rel=2e-3) and n > 100
     assert area(load_mesh(paths["two"], comm=comm)) == pytest.approx(0.01, rel=1e-12)
+    tagged = load_mesh(paths["tagged"], comm=comm)
+    assert area(tagged) == pytest.approx(0.01, rel=1e-12)
+    facets = np.concatenate(comm.allgather(tagged.facet_tags.values[tagged.facet_tags.values == 8]))
+    side = comm.allreduce(fem.assemble_scalar(compat.form(1.0 * ufl.ds(domain=tagged.mesh, subdomain_data=tagged.facet_tags,
+                                                                       subdomain_id=8))))
+    assert len(facets) > 0 and side == pytest.approx(0.1, rel=1e-12)  # line 3: the square's bottom
     if comm.size == 1:  # a meshio file: a stray point first, then the disk's own
         x = disk.geometry.x
         cells = compat.adjacency_array(disk.geometry.dofmap, disk.topology.index_map(2).size_local)

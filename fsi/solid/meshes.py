@@ -315,8 +315,9 @@ def cylinder_mesh(centre=(0.5, 0.5, 0.5), radius=0.2, length=1.0, axis=(0, 0, 1)
 
 def _drop_unused_nodes(gmsh, top):
     """Clear the mesh of every entity none of whose nodes a tagged cell uses (an untagged body, a
-    built-in Circle's centre point), the nodes then renumbered 1..N: dolfinx reads all the
-    model's nodes, and one that no cell uses crashed it (SIGSEGV; or an AssertionError)."""
+    built-in Circle's centre point, a meshio file's stray point), the nodes then renumbered
+    1..N: dolfinx reads all the model's nodes, and one that no cell uses crashed it (SIGSEGV;
+    or an AssertionError)."""
     tagged = {t for g in gmsh.model.getPhysicalGroups(top) for t in gmsh.model.getEntitiesForPhysicalGroup(top, g[1])}
     used = np.unique(np.concatenate([np.asarray(n, dtype=np.int64) for t in tagged
                                      for n in gmsh.model.mesh.getElements(top, t)[2]] or [np.zeros(0, np.int64)]))
@@ -327,23 +328,24 @@ def _drop_unused_nodes(gmsh, top):
         if idle:
             gmsh.model.mesh.clear(idle)
             cleared = True
-    if cleared:  # (else the nodes keep their numbers: the same mesh, partition and results as before)
-        gmsh.model.mesh.renumberNodes()
+    if cleared:
+        # A physical group on a cleared entity (a Physical Curve round an untagged body) would
+        # be an empty tag to dolfinx (a bare AssertionError): it keeps the entities left.
+        for d, tag in gmsh.model.getPhysicalGroups():
+            entities = gmsh.model.getEntitiesForPhysicalGroup(d, tag)
+            live = [int(e) for e in entities if len(gmsh.model.mesh.getElements(d, int(e))[0])]
+            if len(live) < len(entities):
+                name = gmsh.model.getPhysicalName(d, tag)
+                gmsh.model.removePhysicalGroups([(d, tag)])
+                if live:
+                    gmsh.model.addPhysicalGroup(d, live, tag)
+                    gmsh.model.setPhysicalName(d, tag, name)
+    tags = gmsh.model.mesh.getNodes()[0]
+    if cleared or len(tags) and tags.max() != len(tags):  # (a msh2 file's stray point leaves a gap)
+        gmsh.model.mesh.renumberNodes()  # (only then: else the same partition and results as before)
     stray = len(gmsh.model.mesh.getNodes()[0]) - len(used)
     if stray:
         raise _Outside(f"{stray} of its nodes belong to no cell, among the cells' own; remove them")
-
-
-def _without_stray_points(m):
-    """meshio mesh ``m`` with only the points its cells use (renumbered; see _drop_unused_nodes)."""
-    used = np.unique(np.concatenate([c.data.ravel() for c in m.cells])) if m.cells else np.zeros(0, int)
-    if len(used) == len(m.points):
-        return m
-    new = np.full(len(m.points), -1, dtype=np.int64)
-    new[used] = np.arange(len(used))
-    import meshio
-
-    return meshio.Mesh(m.points[used], [(c.type, new[c.data]) for c in m.cells], cell_data=m.cell_data)
 
 
 class _Outside(ValueError):
@@ -407,7 +409,7 @@ def load_mesh(path, comm=None, gdim=None, spacing=None, box=None, name=None):
                 # (meshio prints a warning per untagged block, "Appending zeros...", to stderr: the
                 # missing tags are made below)
                 tmp_msh = os.path.join(tmp, "converted.msh")
-                meshio.write(tmp_msh, _without_stray_points(meshio.read(path)), file_format="gmsh22", binary=False)
+                meshio.write(tmp_msh, meshio.read(path), file_format="gmsh22", binary=False)
                 gmsh.open(tmp_msh)
                 _within(gmsh, box)
         if gdim is None:

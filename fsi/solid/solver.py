@@ -1050,11 +1050,11 @@ def _outward_pieces(ends, cell_dofs, xyz, marker, degree):
     tdim = len(ends)
     other = next(int(d) for d in cell_dofs[:tdim + 1] if int(d) not in ends)
     x = xyz[ends]
-    if tdim == 2:
-        inward = np.cross(x[1] - x[0], xyz[other] - x[0]) > 0  # the cell on the left of a -> b
-    else:
-        inward = np.dot(np.cross(x[1] - x[0], x[2] - x[0]), xyz[other] - x[0]) < 0
-    if not inward:
+    if tdim == 2:  # outward already: the cell on the left of a -> b
+        outward = np.cross(x[1] - x[0], xyz[other] - x[0]) > 0
+    else:  # outward already: the cell behind (a, b, c)
+        outward = np.dot(np.cross(x[1] - x[0], x[2] - x[0]), xyz[other] - x[0]) < 0
+    if not outward:
         ends = [ends[0], ends[2], ends[1]] if tdim == 3 else ends[::-1]
     if degree == 1:
         return [[marker[d] for d in ends]]
