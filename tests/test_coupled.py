@@ -771,18 +771,18 @@ def test_an_unstrained_mesh_of_ones_own_is_told_why(tmp_path, caplog):
 
 
 def test_a_material_past_its_domain_mid_run_is_not_blamed_on_the_time_step(tmp_path):
-    """A psi whose log ends at C22 = 1.002 (its stress finite past it, Gent-like) in a solid
-    released from 10% compression along x2: the overshoot reaches the limit mid-run. The run
+    """A psi whose energy is NaN past C22 = 1.002 (its stress finite there, as Gent's past its
+    limit) in a solid released from 10% compression along x2: the overshoot gets there mid-run. The run
     stops there, naming the step, the time and psi, with no smaller time.dt offered (the
     motion, not the step, went there); the steps before it are kept."""
     import ufl
 
     from fsi.errors import MaterialDomainError
 
-    def edgy(F, delta=0.002):  # stress-free at rest: the log's slope taken off
-        J, C = ufl.det(F), F.T * F
-        x = (C[1, 1] - 1) / delta
-        return 1e6 / 2 * (ufl.tr(C) * J ** (-2 / 3) - 3) + 5e6 / 2 * (J - 1) ** 2 + 1e-3 * (ufl.ln(1 - x) + x)
+    def edgy(F, delta=0.002):  # a log of -1 past C22 = 1 + delta: no stress of its own (a Gent-like
+        J, C = ufl.det(F), F.T * F  # log near its limit made Newton diverge there on dolfinx 0.9)
+        past = ufl.conditional(ufl.lt(C[1, 1], 1 + delta), 1.0, -1.0)
+        return 1e6 / 2 * (ufl.tr(C) * J ** (-2 / 3) - 3) + 5e6 / 2 * (J - 1) ** 2 + 1e-3 * ufl.ln(past)
 
     with pytest.raises(MaterialDomainError) as caught:
         run_case(collagen_case(n=32, t_end=3e-4, initial="ellipse"), tmp_path / "o", material=edgy)
