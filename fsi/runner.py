@@ -485,6 +485,14 @@ class Run:
         if late and self.rank == 0:  # kept for a resume to a later end, not taken by this run
             log.warning("%s: output.snapshot_times %s are after time.t_end = %g s: not taken by this run",
                         case.name, late, case.time.t_end)
+        # A snapshot is of the first step whose midpoint reaches its time (t <= 0: of t = 0).
+        steps = {}
+        for t in sorted(t for t in case.output.snapshot_times if t <= case.time.t_end):
+            steps.setdefault(0 if t <= 0 else min(math.ceil(t / self.dt + 0.5 - 1e-9), self.steps_to_end), []).append(t)
+        shared = [ts for ts in steps.values() if len(ts) > 1]
+        if shared and self.rank == 0 and not resume:
+            log.warning("%s: output.snapshot_times %s fall in one step each (time.dt = %.3e s): one snapshot each",
+                        case.name, " and ".join(map(str, shared)), self.dt)
         if resume and not (self.out / checkpoint.NAME).exists():
             raise FsiError(f"--resume {self.out}: no {checkpoint.NAME} there to resume from")
         # A resume is checked (ranks, case) before the set-up. Nothing in the folder changes

@@ -898,3 +898,20 @@ def test_a_mesh_files_boundary_is_checked_for_what_the_run_would_not_see(tmp_pat
     assert len(told["ell"]) == 1 and told["ell"][0].startswith(
         'I: solid.initial = "seed" is the seed\'s pre-deformation of the disk of solid.centre = [0.5, 0.5] and '
         "solid.radius = 0.2"), told
+
+
+def test_snapshot_times_in_one_step_are_told(tmp_path, caplog):
+    """Snapshot times that the same step takes (the first whose midpoint reaches them) give one
+    snapshot: said at set-up, and exactly those: the snapshots written are one per step named."""
+    import logging
+
+    case = collagen_case(n=32, t_end=3e-5)
+    dt = run_case(case, tmp_path / "dt")["dt"]
+    times = [0.0, 0.6 * dt, 1.4 * dt, 2.0 * dt, 2.2 * dt, 4.2 * dt, 3e-5]  # steps 0, 2, 2, 3, 3, 5, the last
+    shots = dataclasses.replace(case, output=dataclasses.replace(case.output, snapshot_times=times))
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        run_case(shots, tmp_path / "o")
+    told = [r.message for r in caplog.records if "fall in one step" in r.message]
+    assert told == [f"I: output.snapshot_times {times[1:3]} and {times[3:5]} fall in one step each (time.dt = "
+                    f"{dt:.3e} s): one snapshot each"], told
+    assert len(list((tmp_path / "o").glob("snapshot_*.npz"))) == 5
