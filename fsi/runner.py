@@ -576,6 +576,10 @@ class Run:
             raise ConfigError(f"solid.mesh_file = {case.solid.mesh_file!r}: its boundary nodes lie up to "
                               f"{coarse:.3g} h apart, and ib.sample_spacing = 0 adds no points between them: "
                               f"fluid would leak through; mesh the boundary at <= h, or set ib.sample_spacing")
+        if case.solid.shape == "mesh" and coarse > 2 and self.rank == 0 and not resume:
+            log.warning("%s: the mesh file's boundary nodes lie up to %.3g h apart: the bridge points between them "
+                        "hold the fluid, but the boundary moves only as its nodes do, so it is coarser than the "
+                        "grid (the built-in shapes' are h/2 apart: solid.spacing); mesh it at <= h", case.name, coarse)
         # The seed's pre-deformation opens gaps at its jumps (about 1.5 h at n = 128), which
         # its first steps widen a little: the guard allows each pair the larger of the leak
         # guard's gap and twice its initial gap.

@@ -915,3 +915,40 @@ def test_snapshot_times_in_one_step_are_told(tmp_path, caplog):
     assert told == [f"I: output.snapshot_times {times[1:3]} and {times[3:5]} fall in one step each (time.dt = "
                     f"{dt:.3e} s): one snapshot each"], told
     assert len(list((tmp_path / "o").glob("snapshot_*.npz"))) == 5
+
+
+def test_a_mesh_files_coarse_boundary_is_told(tmp_path, caplog):
+    """A hexagon of six nodes, 0.2 cm (6.4 h) apart, runs with bridge points between them, but
+    its boundary moves only as those nodes do: warned, naming the gap; the same hexagon meshed
+    at h/2 is not."""
+    import logging
+
+    import gmsh
+
+    from fsi.runner import Run
+
+    corners = [(0.5 + 0.2 * math.cos(k * math.pi / 3), 0.5 + 0.2 * math.sin(k * math.pi / 3)) for k in range(6)]
+    base = cfg.case_to_dict(collagen_case(n=32, t_end=3e-5, initial="uniform"))
+    for name, size in (("coarse", 1.0), ("fine", 1 / 64)):
+        geo = tmp_path / f"{name}.msh"
+        gmsh.initialize()
+        try:
+            gmsh.option.setNumber("General.Terminal", 0)
+            pts = [gmsh.model.geo.addPoint(x, y, 0, size) for x, y in corners]
+            lines = [gmsh.model.geo.addLine(pts[k], pts[(k + 1) % 6]) for k in range(6)]
+            gmsh.model.geo.addPlaneSurface([gmsh.model.geo.addCurveLoop(lines)])
+            gmsh.model.geo.synchronize()
+            gmsh.model.mesh.generate(2)
+            gmsh.write(str(geo))
+        finally:
+            gmsh.finalize()
+        case = cfg.case_from_dict({**base, "solid": {**base["solid"], "shape": "mesh", "mesh_file": str(geo)}})
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="fsi"):
+            with Run(case, tmp_path / name):
+                pass
+        told = [r.message for r in caplog.records if "boundary nodes lie up to" in r.message]
+        if name == "fine":
+            assert told == [], told
+        else:
+            assert len(told) == 1 and told[0].startswith("I: the mesh file's boundary nodes lie up to 6.4 h apart"), told
