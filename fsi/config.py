@@ -25,7 +25,7 @@ SCHEMES = ("collocated", "staggered")
 # The built-in materials, each with the solid.params it takes besides solid.E and solid.nu
 # (required, optional): the names of its __init__'s keywords (fsi.solid.materials).
 MATERIALS = {"neo-hookean": ((), ()), "saint-venant-kirchhoff": ((), ()), "mooney-rivlin": ((), ("c01_fraction",)),
-             "holzapfel-gasser-ogden": (("k1", "k2", "fibres"), ("dispersion", "tension_only"))}
+             "holzapfel-gasser-ogden": (("k1", "k2", "fibres"), ("dispersion", "tension_only", "isochoric"))}
 # A starting point for the required ones, as a case file spells it (the README's collagen fibres).
 PARAMS_EXAMPLE = {"holzapfel-gasser-ogden": "{k1 = 5e6, k2 = 10.0, fibres = [[1, 1], [1, -1]]}"}
 INITIAL_STATES = ("seed", "ellipse", "uniform", "none")

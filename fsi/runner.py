@@ -233,7 +233,8 @@ def _warn_odd_choices(case: cfg.Case) -> None:
         log.warning("%s: fluid.density = %g g/cm^3: fsi's units are CGS (water is 0.997 g/cm^3; %g looks like "
                     "kg/m^3)", case.name, fl.density, fl.density)
     if so.kind == "fe" and so.shape != "mesh":  # a mesh file's: once it is read (Run)
-        _warn_narrow(case, 2 * so.radius, "diameter 2 solid.radius")
+        if not _warn_narrow(case, 2 * so.radius, "diameter 2 solid.radius") and so.shape == "cylinder":
+            _warn_narrow(case, so.length, "length solid.length")  # a disk along x3
 
 
 def _warn_narrow(case: cfg.Case, size: float, what: str) -> bool:

@@ -755,7 +755,7 @@ def test_a_fibre_reinforced_solid_runs_from_a_case_file(tmp_path):
     assert auto.returncode == 0, auto.stderr
     matrix = cfg.load_case(tmp_path / "a.toml", ["solid.material=neo-hookean", "solid.params={}"])
     fibres = time_step(cfg.load_case(tmp_path / "a.toml"))
-    assert fibres == pytest.approx(time_step(matrix) * (2.138e7 / (2.138e7 + 16 / 9 * 5e8)) ** 0.5, rel=1e-6)
+    assert fibres == pytest.approx(time_step(matrix) * (2.138e7 / (2.138e7 + 4 * 5e8)) ** 0.5, rel=1e-6)
     made = HolzapfelGasserOgden(E=2.138e7, nu=0.27, k1=5e8, k2=1.0, fibres=[[1.0, 0.0]])
     assert time_step(matrix, made) == fibres  # run_case(matrix, out, material=made) takes the same dt
     old = fsi_cli("run", "a.toml", "-o", "old", "--set", f"time.dt={time_step(matrix)!r}", cwd=tmp_path)

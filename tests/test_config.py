@@ -176,7 +176,7 @@ def test_a_builtins_params_round_trip():
     assert "params = {k1 = 5000000.0, k2 = 3.0, fibres = [[1.0, 1.0], [1.0, -1.0]], tension_only = false}" in text
     assert cfg.case_from_dict(cfg.tomllib.loads(text)) == case
     with pytest.raises(ConfigError, match=r"^solid.params = \{'k2': 3.0\} is invalid: 'holzapfel-gasser-ogden' needs "
-                                          r"k1, fibres there \(it takes k1, k2, fibres, dispersion, tension_only\); "
+                                          r"k1, fibres there \(it takes k1, k2, fibres, dispersion, tension_only, isochoric\); "
                                           r"e\.g\. params = \{k1 = "):
         cfg.case_from_dict({"solid": {"material": "holzapfel-gasser-ogden", "params": {"k2": 3}}})
     # An optional one given at its default is the same case as one without it (a resume with it

@@ -952,3 +952,20 @@ def test_a_mesh_files_coarse_boundary_is_told(tmp_path, caplog):
             assert told == [], told
         else:
             assert len(told) == 1 and told[0].startswith("I: the mesh file's boundary nodes lie up to 6.4 h apart"), told
+
+
+def test_a_cylinder_thin_along_its_axis_is_warned_about(caplog):
+    """A cylinder shorter than the kernel's width (a disk along x3) ran without a word, while a
+    thin one across its axis was warned about: both are."""
+    import logging
+
+    from fsi.runner import _warn_odd_choices
+
+    for length, told in ((0.01, True), (0.5, False)):
+        case = cfg.case_from_dict(cfg.apply_overrides(cfg.TEMPLATES["cylinder"], ["fluid.n=16", f"solid.length={length}"]))
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="fsi"):
+            _warn_odd_choices(case)
+        said = [r.message for r in caplog.records if "kernel's width" in r.message]
+        assert said == ([f"cylinder: the solid's length solid.length = 0.01 cm is below the kernel's width (4 h = 0.25 "
+                         f"cm): the fluid sees it smeared over the kernel; refine fluid.n"] if told else []), said

@@ -1180,7 +1180,7 @@ def test_an_older_checkpoint_knows_its_dt_exactly(tmp_path):
 
 def test_the_auto_dt_counts_the_fibres_of_the_material_run(tmp_path):
     """The auto dt adds the fibres' modulus of the material the run uses: the case's (in 3D, out
-    of plane too: (16/9) k1 for one family), or the caller's instead of the case's; a Run given
+    of plane too: 4 k1 for one family), or the caller's instead of the case's; a Run given
     an HGO material from Python steps at its dt, and its guard's smaller dt counts it too."""
     from fsi.runner import time_step
     from fsi.solid import HolzapfelGasserOgden, NeoHookean
@@ -1193,7 +1193,7 @@ def test_the_auto_dt_counts_the_fibres_of_the_material_run(tmp_path):
             "params": params or {}}, "time": {"t_end": 2e-5}})
 
     hgo = ball("holzapfel-gasser-ogden", {"k1": k1, "k2": 1.0, "fibres": [[0.0, 0.0, 1.0]]})
-    assert time_step(hgo) == pytest.approx(time_step(ball()) * (E / (E + 16 / 9 * k1)) ** 0.5, rel=1e-3)
+    assert time_step(hgo) == pytest.approx(time_step(ball()) * (E / (E + 4 * k1)) ** 0.5, rel=1e-3)
     assert time_step(hgo, NeoHookean(E=E, nu=nu)) == time_step(ball())  # the caller's wins
     made = HolzapfelGasserOgden(E=E, nu=nu, k1=k1, k2=1.0, fibres=[[1.0, 0.0]])
     case = collagen_case("time.t_end=1e-4")

@@ -60,7 +60,7 @@ def test_taylor_jacobian(name, dim):
     solid = QuasiStaticSolid(msh, MATERIALS[name](), degree=1)
     u, V = solid.u, solid.V
     # A stretch along x (fibres in tension, away from the HGO kink) plus a smooth field.
-    u.interpolate(lambda x: _smooth(x, dim, 1, 0.05) + np.vstack([0.1 * x[0]] + [0 * x[0]] * (dim - 1)))
+    u.interpolate(lambda x: _smooth(x, dim, 1, 0.05) + np.vstack([0.2 * x[0]] + [0 * x[0]] * (dim - 1)))
     u0 = u.x.array.copy()
     w = fem.Function(V)
     w.interpolate(lambda x: _smooth(x, dim, 2, 1.0))
@@ -884,7 +884,7 @@ def test_a_builtins_params_come_from_the_case():
     mr = case_material(cfg.case_from_dict({"solid": {"material": "mooney-rivlin", "params": {"c01_fraction": 0.3}}}))
     assert mr.c01 == pytest.approx(0.3 * mr.mu / 2, rel=1e-15)
     for bad, match in (({"tension_only": 1.0}, r"tension_only = 1.0: true or false is required"),
-                       ({"fibres": [[1.0, 0.0], [0.0]]}, r"fibres must be nonzero 2- or 3-vectors, got \[\[1.0, 0.0\], \[0.0\]\]"),
+                       ({"fibres": [[1.0, 0.0], [0.0]]}, r"fibres must be nonzero 2- or 3-vectors, all of one length, got \[\[1.0, 0.0\], \[0.0\]\]"),
                        ({"k1": -1.0}, r"material parameter k1 = -1.0 is invalid: need k1 >= 0")):
         with pytest.raises(ConfigError, match=r"^solid.params = \{.*\}: solid.material = 'holzapfel-gasser-ogden': .*"
                                               + match):  # with the case, before a run
@@ -913,11 +913,14 @@ def test_mesh_parameters_are_numbers(kwargs, match):
         disk_mesh(**kwargs)
 
 
-@pytest.mark.parametrize("fibres, tension_only, dispersion", [
-    ([[1, 0]], True, 0.0), ([[1, 0]], True, 0.2), ([[1, 0], [1, 0]], True, 0.0), ([[1, 0.2], [1, -0.2]], True, 0.0),
-    ([[1, 1], [1, -1]], True, 0.1), ([[1, 1], [1, -1]], False, 0.0), ([[1, 2, 2]], True, 0.0),
-    ([[1, -1]], True, 0.0)])  # one family, not symmetric about x: its stiffest direction in (pi/2, pi)
-def test_fibre_modulus_is_the_energys_stiffest_direction(fibres, tension_only, dispersion):
+@pytest.mark.parametrize("fibres, tension_only, dispersion, isochoric", [
+    ([[1, 0]], True, 0.0, False), ([[1, 0]], True, 0.2, False), ([[1, 0], [1, 0]], True, 0.0, False),
+    ([[1, 0.2], [1, -0.2]], True, 0.0, False), ([[1, 1], [1, -1]], True, 0.1, False),
+    ([[1, 1], [1, -1]], False, 0.0, False), ([[1, 2, 2]], True, 0.0, False),
+    ([[1, -1]], True, 0.0, False),  # one family, not symmetric about x: its stiffest direction in (pi/2, pi)
+    ([[1, 0]], True, 0.2, True), ([[1, 1], [1, -1]], True, 0.1, True), ([[1, 1], [1, -1]], False, 0.0, True),
+    ([[1, 2, 2]], True, 0.0, True)])
+def test_fibre_modulus_is_the_energys_stiffest_direction(fibres, tension_only, dispersion, isochoric):
     """HolzapfelGasserOgden.fibre_modulus (the auto dt's fibre term) is the largest second
     derivative of the fibres' energy along a uniaxial strain (either sign) over directions n,
     measured on the UFL energy itself by central differences of psi(I + eps n n) less the
@@ -925,7 +928,7 @@ def test_fibre_modulus_is_the_energys_stiffest_direction(fibres, tension_only, d
     dim = len(fibres[0])
     k1, eps = 1e7, 1e-5
     hgo = HolzapfelGasserOgden(mu=1e6, kappa=3e6, k1=k1, k2=2.0, fibres=fibres, dispersion=dispersion,
-                               tension_only=tension_only)
+                               tension_only=tension_only, isochoric=isochoric)
     matrix = NeoHookean(mu=1e6, kappa=3e6)
     msh = create_unit_square(MPI.COMM_SELF, 1, 1) if dim == 2 else create_unit_cube(MPI.COMM_SELF, 1, 1, 1)
     F = fem.Constant(msh, np.eye(3))
@@ -1266,3 +1269,49 @@ def test_a_msh_whose_physical_groups_miss_its_domain_is_told_how(tmp_path):
                                           r"groups' elements, and this file's are all of lower dimension: give the "
                                           r"domain a Physical Surface, or save it with Mesh\.SaveAll = 1\)$"):
         load_mesh(tmp_path / "d.msh", comm=MPI.COMM_SELF)
+
+
+@pytest.mark.parametrize("isochoric", [False, True])
+def test_hgo_energy_is_its_closed_form_and_an_unstretched_fibre_bears_nothing(isochoric):
+    """The HGO energy at constant F's against its formula in numpy (two families, dispersion,
+    tension only), to round-off. With the full invariants (the default) a fibre across which the
+    solid is squeezed (F = diag(1, 0.9, 1), the fibre along x3: not stretched) bears nothing; the
+    isochoric invariants of the 2006 model (isochoric = true) put it in tension, J^(-2/3) > 1:
+    with stiff fibres that made a walkthrough's squeezed cylinder 10.6x the energy without."""
+    mu, kappa, k1, k2, d = 1e6, 3e6, 5e7, 10.0, 0.1
+    fibres = np.array([[0.0, 0.6, 0.8], [0.0, -0.6, 0.8]])
+    hgo = HolzapfelGasserOgden(mu=mu, kappa=kappa, k1=k1, k2=k2, fibres=fibres, dispersion=d, isochoric=isochoric)
+    msh = create_unit_cube(MPI.COMM_SELF, 1, 1, 1)
+    F = fem.Constant(msh, np.eye(3))
+    energy = compat.form(hgo.psi(ufl.variable(F)) * ufl.dx)
+
+    def closed(Fv, material_d=d, families=fibres):
+        J, C = np.linalg.det(Fv), Fv.T @ Fv
+        s = J ** (-2 / 3) if isochoric else 1.0
+        psi = mu / 2 * (np.trace(C) * J ** (-2 / 3) - 3) + kappa / 2 * (J - 1) ** 2
+        for a in families:
+            E = material_d * (s * np.trace(C) - 3) + (1 - 3 * material_d) * (s * a @ C @ a - 1)
+            psi += k1 / (2 * k2) * (np.exp(k2 * max(E, 0.0) ** 2) - 1)
+        return psi
+
+    rng = np.random.default_rng(3)
+    for Fv in [np.diag([1.1, 0.95, 1.2]), np.eye(3) + 0.15 * rng.standard_normal((3, 3))]:
+        F.value[:] = Fv
+        assert fem.assemble_scalar(energy) == pytest.approx(closed(Fv), rel=1e-13)
+    axial = HolzapfelGasserOgden(mu=mu, kappa=kappa, k1=k1, k2=k2, fibres=[[0, 0, 1]], isochoric=isochoric)
+    matrix = NeoHookean(mu=mu, kappa=kappa)
+    F.value[:] = np.diag([1.0, 0.9, 1.0])
+    fibre = fem.assemble_scalar(compat.form((axial.psi(ufl.variable(F)) - matrix.psi(ufl.variable(F))) * ufl.dx))
+    tense = k1 / (2 * k2) * (np.exp(k2 * (0.9 ** (-2 / 3) - 1) ** 2) - 1)
+    assert fibre == (pytest.approx(tense, rel=1e-12) if isochoric else 0.0)
+
+
+def test_a_3d_solid_refuses_2_vector_fibres_from_python_too():
+    """run_case(material=HolzapfelGasserOgden(fibres=[[1, 0]])) on a 3D solid took the fibre as
+    (1, 0, 0) while a case file's 2-vectors are refused there: refused alike, naming the
+    material; a 2D solid takes them (in plane)."""
+    made = HolzapfelGasserOgden(E=2.138e7, nu=0.27, k1=5e6, k2=10.0, fibres=[[1, 0]])
+    with pytest.raises(ConfigError, match=r"^material 'holzapfel-gasser-ogden': the fibres of a 3D solid need 3 "
+                                          r"components, e\.g\. fibres = \[\[0, 0, 1\]\] along x3"):
+        QuasiStaticSolid(create_unit_cube(MPI.COMM_WORLD, 1, 1, 1), made)
+    assert QuasiStaticSolid(create_unit_square(MPI.COMM_WORLD, 1, 1), made).dim == 2

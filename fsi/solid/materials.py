@@ -154,18 +154,23 @@ class MooneyRivlin(Material):
 class HolzapfelGasserOgden(Material):
     """Neo-Hookean matrix plus exponential collagen fibres (Holzapfel, Gasser, Ogden 2006).
 
-    psi = mu/2 (Ibar1 - 3) + kappa/2 (J - 1)^2
-          + k1/(2 k2) sum_i [exp(k2 <E_i>^2) - 1],
-    E_i = d (Ibar1 - 3) + (1 - 3 d)(Ibar4_i - 1), Ibar4_i = J^(-2/3) a_i . C a_i,
-    with unit reference fibre directions a_i (3-vectors; 2-vectors are in the x1-x2 plane),
-    dispersion d in [0, 1/3], and <x> = max(x, 0) when ``tension_only`` (fibres do
-    not bear compression; the energy stays C1 there).
+    psi = mu/2 (Ibar1 - 3) + kappa/2 (J - 1)^2 + k1/(2 k2) sum_i [exp(k2 <E_i>^2) - 1],
+    E_i = d (I1 - 3) + (1 - 3 d)(I4_i - 1), I4_i = a_i . C a_i, with unit reference fibre
+    directions a_i (3-vectors; 2-vectors are in the x1-x2 plane), dispersion d in [0, 1/3],
+    and <x> = max(x, 0) when ``tension_only`` (fibres do not bear compression; the energy
+    stays C1 there).
+
+    The fibre term takes the full invariants I1 = tr C and I4: with a compressible matrix (the
+    seed's nu = 0.27) their isochoric parts J^(-2/3) I would put tension in a fibre that is not
+    stretched (a squeeze across it: Ibar4 = J^(-2/3) > 1) or even shortened (Nolan et al. 2014).
+    ``isochoric = True`` takes Ibar1, Ibar4 there instead: the 2006 model as written, for a
+    nearly incompressible matrix.
     """
 
     name = "holzapfel-gasser-ogden"
 
     def __init__(self, k1, k2, fibres, E=None, nu=None, mu=None, kappa=None, dispersion=0.0,
-                 tension_only=True):
+                 tension_only=True, isochoric=False):
         self.mu, self.kappa = elastic_moduli(E, nu, mu, kappa, "HolzapfelGasserOgden")
         self.k1 = _check("k1", k1, lambda v: v >= 0, "k1 >= 0")
         self.k2 = _check("k2", k2, lambda v: v > 0, "k2 > 0")
@@ -175,24 +180,28 @@ class HolzapfelGasserOgden(Material):
             a = np.atleast_2d(np.asarray(fibres, dtype=float))
         except (TypeError, ValueError):  # ragged, or not numbers
             a = np.zeros((0, 0))
-        if not isinstance(tension_only, (bool, np.bool_)):
-            raise ConfigError(f"HolzapfelGasserOgden tension_only = {tension_only!r}: true or false is required")
+        for key, flag in (("tension_only", tension_only), ("isochoric", isochoric)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ConfigError(f"HolzapfelGasserOgden {key} = {flag!r}: true or false is required")
         if a.ndim != 2 or a.size == 0 or a.shape[1] not in (2, 3) or not np.all(np.isfinite(a)) or np.any(
                 np.linalg.norm(a, axis=1) == 0):
-            raise ConfigError(f"HolzapfelGasserOgden fibres must be nonzero 2- or 3-vectors, "
+            raise ConfigError(f"HolzapfelGasserOgden fibres must be nonzero 2- or 3-vectors, all of one length, "
                               f"got {fibres!r}")
+        self.fibre_components = a.shape[1]  # (a 3D solid refuses 2: fsi.solid.solver)
         a = np.hstack([a, np.zeros((a.shape[0], 3 - a.shape[1]))])
         self.fibres = a / np.linalg.norm(a, axis=1, keepdims=True)
         self.tension_only = bool(tension_only)
+        self.isochoric = bool(isochoric)
         super().__init__(modulus=self.mu)
 
     def fibre_modulus(self, dim):
         """The fibres' small-strain tensile modulus at their stiffest direction n (in-plane in 2D),
         which the auto dt adds to solid.E (fsi.runner.solid_stiffness). A uniaxial strain eps
-        along n makes E_i = (1 - 3d) 2 eps ((a_i.n)^2 - 1/3) (Ibar1 - 3 is second order), so
-        psi_f = k1/2 sum_i E_i^2 has modulus 4 k1 (1 - 3d)^2 sum_i ((a_i.n)^2 - 1/3)^2: (16/9) k1
-        (1 - 3d)^2 for one family along n. With tension_only a family counts in the half-wave
-        that stretches it: the larger of the sums over (a_i.n)^2 > 1/3 and < 1/3."""
+        along n makes E_i = 2 eps c_i, c_i = d + (1 - 3d)(a_i.n)^2 (isochoric: (1 - 3d)((a_i.n)^2
+        - 1/3), Ibar1 - 3 being second order), so psi_f = k1/2 sum_i E_i^2 has modulus 4 k1
+        sum_i c_i^2: 4 k1 (1 - 2d)^2 for one family along n (isochoric: (16/9) k1 (1 - 3d)^2).
+        With tension_only a family counts in the half-wave that stretches it: the larger of the
+        sums over c_i > 0 and c_i < 0."""
         if dim == 2:
             t = np.linspace(0.0, np.pi, 1441)
             n = np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], axis=1)
@@ -200,19 +209,21 @@ class HolzapfelGasserOgden(Material):
             k = np.arange(20000) + 0.5
             z, phi = 1 - 2 * k / len(k), np.pi * (1 + 5**0.5) * k
             n = np.stack([np.sqrt(1 - z**2) * np.cos(phi), np.sqrt(1 - z**2) * np.sin(phi), z], axis=1)
-        c = (n @ self.fibres.T) ** 2 - 1 / 3
+        d = self.dispersion
+        c = (1 - 3 * d) * ((n @ self.fibres.T) ** 2 - 1 / 3) if self.isochoric else (
+            d + (1 - 3 * d) * (n @ self.fibres.T) ** 2)
         stretched, squeezed = (np.where(c > 0, c, 0) ** 2).sum(axis=1), (np.where(c < 0, c, 0) ** 2).sum(axis=1)
         both = np.maximum(stretched, squeezed) if self.tension_only else stretched + squeezed
-        return float(4 * self.k1 * (1 - 3 * self.dispersion) ** 2 * both.max())
+        return float(4 * self.k1 * both.max())
 
     def psi(self, F):
         J, C, I1bar = invariants(F)
         d = self.dispersion
         psi = self.mu / 2 * (I1bar - 3) + self.kappa / 2 * (J - 1) ** 2
+        scale = J ** (-2.0 / 3.0) if self.isochoric else 1.0
         for a in self.fibres:
             a = ufl.as_vector([float(c) for c in a])
-            I4bar = J ** (-2.0 / 3.0) * ufl.inner(a, C * a)
-            Ei = d * (I1bar - 3) + (1 - 3 * d) * (I4bar - 1)
+            Ei = d * (scale * ufl.tr(C) - 3) + (1 - 3 * d) * (scale * ufl.inner(a, C * a) - 1)
             if self.tension_only:
                 Ei = ufl.conditional(ufl.gt(Ei, 0), Ei, 0)
             psi = psi + self.k1 / (2 * self.k2) * (ufl.exp(self.k2 * Ei ** 2) - 1)

@@ -103,6 +103,9 @@ def _probe_material(material, msh, comm) -> tuple[float, float, np.ndarray]:
     for a rotation R: a rigid rotation would strain it, e.g. a small-strain energy of sym(F - I))."""
     name = getattr(material, "name", type(material).__name__)
     tdim = msh.topology.dim
+    if tdim == 3 and getattr(material, "fibre_components", 3) == 2:  # as a 3D case's solid.params are
+        raise ConfigError(f"material {name!r}: the fibres of a 3D solid need 3 components, e.g. fibres = "
+                          f"[[0, 0, 1]] along x3 (2-vectors would lie in the x1-x2 plane)")
 
     def psi_at(value):  # psi of a constant F, as a ufl.variable (as in the forms: ufl.diff(psi, F) works)
         F = ufl.variable(fem.Constant(msh, value))
