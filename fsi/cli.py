@@ -349,6 +349,9 @@ def cmd_plot(args):
                     drawn += plotting.draw_collagen_study(d / scheme)
             plotting.draw_compare_schemes(d)
             print(f"figures: {', '.join(str(p) for p in [d / 'fig2_compare_schemes.png', *drawn])}")
+        elif kind is None and not any(d.glob("*/series.csv")):  # nothing of fsi's
+            raise FsiError(f"fsi plot {d}: no output of an fsi run (series.csv) or study (study.toml; the collagen "
+                           f"study's I..V/series.csv) there")
         else:
             print(f"figures: {', '.join(str(p) for p in plotting.draw_collagen_study(d))}")
     except (OSError, ValueError, KeyError, zipfile.BadZipFile, tomllib.TOMLDecodeError) as e:

@@ -137,7 +137,7 @@ def test_study_and_plot_refuse_mpirun_and_case_prints_once(tmp_path):
     # the empty folder has nothing to draw).
     p = subprocess.run(base[:2] + ["1"] + base[3:] + ["plot", str(tmp_path)], env=MPI_ENV, capture_output=True,
                        text=True, timeout=120)
-    assert "runs as one process" not in p.stderr and "fsi: error: no case output (I..V/series.csv)" in p.stderr, p.stderr
+    assert "runs as one process" not in p.stderr and f"fsi: error: fsi plot {tmp_path}: no output of an fsi run (series.csv) or study" in p.stderr, p.stderr
 
 
 def test_warnings_are_said_once_on_two_ranks(tmp_path):
