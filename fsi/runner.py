@@ -108,8 +108,8 @@ def solid_stiffness(case: cfg.Case, material=None) -> float:
     small-strain tensile modulus at their stiffest direction (HolzapfelGasserOgden.fibre_modulus).
     ``material``: the run's own (the caller's, or a case file's "file.py:name"), else the case's
     built-in. Measured (collagen case I, ellipse, compression 0.05, n = 64; dt in h sqrt(rho/E)):
-    neo-Hookean runs 0.3 ms at 4; with fibres of k1 = 23 E along x (tension only) the run stops
-    at 1.5 (CFL guard) and runs at 1, where this estimate's auto dt is 0.092."""
+    neo-Hookean runs 0.3 ms at 4; with fibres of k1 = 23 E, k2 = 1 along x (tension only) the
+    run stops at 4 (CFL guard) and runs at 1.5 and 1, where this estimate's auto dt is 0.062."""
     so = case.solid
     if material is None and so.params and not is_reference(so.material):
         from fsi.solid.materials import make_material
@@ -624,7 +624,10 @@ class Run:
         # ratios are NaN, not round-off over round-off.
         if fe and abs(self.E0) <= 1e-12 * case.solid.E * abs(self.A0):
             self.E0 = 0.0
-        if not self.E0 > 0 and not resume and self.rank == 0:
+        if self.E0 < 0 and not resume and self.rank == 0:  # not "unstrained": psi is below zero somewhere
+            log.warning("%s: the initial strain energy E0 = %g is negative: psi is below zero somewhere (is psi(I) "
+                        "not 0? a missing -3, say), so energy_ratio (E/E0) is NaN throughout", case.name, self.E0)
+        elif not self.E0 > 0 and not resume and self.rank == 0:
             so = case.solid
             state = ("run_case's initial" if self._caller_initial is not None else f"solid.initial = {so.initial!r}"
                      + (f", solid.compression = {so.compression:g}" if so.initial != "none" else ""))

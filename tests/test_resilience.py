@@ -458,6 +458,18 @@ def test_an_unstrained_start_is_warned_about(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="fsi"):
         run_case(collagen_case("time.t_end=1e-5"), tmp_path / "strained")
     assert "initial strain energy" not in caplog.text
+    # A psi below zero (its -3 forgotten, so psi(I) < 0) is not "unstrained": said as it is.
+    import ufl
+
+    def low(F):
+        J = ufl.det(F)
+        return 1e6 / 2 * (ufl.tr(F.T * F) * J ** (-2 / 3) - 3.1) + 5e6 / 2 * (J - 1) ** 2
+
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="fsi"):
+        run_case(collagen_case("time.t_end=1e-5"), tmp_path / "low", material=low)
+    said = [r.message for r in caplog.records if "initial strain energy" in r.message]
+    assert len(said) == 1 and "is negative: psi is below zero somewhere" in said[0] and "unstrained" not in said[0], said
 
 
 def test_guard_solid_fails_by_name(tmp_path):
