@@ -466,8 +466,8 @@ def test_an_unstrained_start_is_warned_about(tmp_path, caplog):
         return 1e6 / 2 * (ufl.tr(F.T * F) * J ** (-2 / 3) - 3.1) + 5e6 / 2 * (J - 1) ** 2
 
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="fsi"):
-        run_case(collagen_case("time.t_end=1e-5"), tmp_path / "low", material=low)
+    with caplog.at_level(logging.WARNING, logger="fsi"), pytest.warns(UserWarning, match=r"psi\(I\) = -5\.000e\+04"):
+        run_case(collagen_case("time.t_end=1e-5"), tmp_path / "low", material=low)  # the probe's warning too
     said = [r.message for r in caplog.records if "initial strain energy" in r.message]
     assert len(said) == 1 and "is negative: psi is below zero somewhere" in said[0] and "unstrained" not in said[0], said
 
