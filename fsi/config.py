@@ -410,13 +410,11 @@ class Case:
         else:
             shapes = ("disk", "mesh") if fl.dim == 2 else ("ball", "cylinder", "mesh")
             _check(so.shape in shapes, "solid", "shape", so.shape, f"one of {shapes} in {fl.dim}D")
-            # 2-vector fibres (the README's 2D example) would lie in the x1-x2 plane of a 3D solid,
-            # across a fibre segment's axis rather than along it: said, not guessed.
-            fibres = so.params.get("fibres") if so.material == "holzapfel-gasser-ogden" else None
-            rows = fibres if fibres and isinstance(fibres[0], (list, tuple)) else [fibres or ()]
-            flat = fl.dim == 3 and any(len(r) == 2 for r in rows)
-            _check(not flat, "solid", "params", so.params, "the fibres of a 3D solid need 3 components, e.g. "
-                   "fibres = [[0, 0, 1]] along x3 (2-vectors would lie in the x1-x2 plane)")
+            if so.material in MATERIALS and so.params:  # a built-in's parameters in this dimension
+                from fsi.solid.materials import make_material
+
+                problem = make_material(so.material, own=so.params, E=so.E, nu=so.nu).dimension_problem(fl.dim)
+                _check(problem is None, "solid", "params", so.params, problem)
             # Per axis: a cylinder reaches its radius across x1, x2 and its half-length along x3.
             reaches = [so.radius, so.radius, so.length / 2] if so.shape == "cylinder" else [so.radius] * fl.dim
             size = ("length", so.length) if reaches[-1] > so.radius else ("radius", so.radius)

@@ -30,10 +30,10 @@ from fsi.coupling import CoupledSolver
 from fsi.errors import (EXIT_STATUS, ConfigError, FsiError, InstabilityError, Interrupted, MaterialDomainError,
                         SolidSolveError, note_signals)
 from fsi.fluid import NavierStokes, PeriodicGrid
+from fsi.ib.sampling import facet_measures
 from fsi.io import (PVDCollection, SeriesWriter, lock_folder, make_folder, oscillation_period, read_series,
                     save_snapshot, unlock_folder, write_curve, write_vti)
-from fsi.structures import (FESolid, SpringMembrane, boundary_measure, enclosed_measure, initial_displacement,
-                            shape_mode)
+from fsi.structures import FESolid, SpringMembrane, enclosed_measure, initial_displacement, shape_mode
 from fsi.user_code import is_reference
 
 log = logging.getLogger("fsi")
@@ -250,11 +250,11 @@ def _warn_narrow(case: cfg.Case, size: float, what: str) -> bool:
     return size < width
 
 
-def _warn_own_mesh(case: cfg.Case, ref: np.ndarray, seed: bool) -> None:
-    """What a mesh file's boundary ``ref`` shows that the run will not: nodes that coincide (a
-    mesh not conforming there), and the seed's state on a boundary that is not its disk."""
+def _warn_own_mesh(case: cfg.Case, ref: np.ndarray, size: float, seed: bool) -> None:
+    """What a mesh file's boundary ``ref`` (``size`` cm across) shows that the run will not: nodes
+    that coincide (a mesh not conforming there), and the seed's state on a boundary that is not
+    its disk."""
     so = case.solid
-    size = float(np.max(np.ptp(ref, axis=0)))
     twins = len(cKDTree(ref).query_pairs(1e-9 * size))
     if twins:
         log.warning("%s: %d pairs of the mesh file's boundary nodes coincide: it is not conforming there (parts "
@@ -542,31 +542,33 @@ class Run:
                 raise FsiError(f"--resume {self.out}: the checkpoint was written with another material (its psi "
                                f"and stress at a test deformation differ); resume with the one it was run with")
         ref = self.structure.reference_positions
-        then = resumed[1].get("reference") if resume else None
-        if resume and then is None and self.rank == 0:
+        ref_then = resumed[1].get("reference") if resume else None
+        if resume and ref_then is None and self.rank == 0:
             log.warning("%s: the checkpoint is an older fsi's: its series' area and shape rows were computed from "
                         "the boundary points about solid.centre; the rows from here on are from the boundary's "
                         "facets (the seed case's shape about 1.4x the older), so the summary's period mixes the "
                         "two: run the case afresh for one", case.name)
-        if then is not None and not (then.shape == ref.shape and np.allclose(then, ref, rtol=0, atol=1e-12 * np.ptp(ref))):
+        if ref_then is not None and not (ref_then.shape == ref.shape
+                                         and np.allclose(ref_then, ref, rtol=0, atol=1e-12 * np.ptp(ref))):
             # The same path may hold another mesh now (the case records the path alone).
-            moved = (f"its {then.shape[0]} markers moved by up to {np.max(np.abs(then - ref)):.3g} cm" if
-                     then.shape == ref.shape else f"{then.shape[0]} markers then, {ref.shape[0]} now")
+            moved = (f"its {ref_then.shape[0]} markers moved by up to {np.max(np.abs(ref_then - ref)):.3g} cm" if
+                     ref_then.shape == ref.shape else f"{ref_then.shape[0]} markers then, {ref.shape[0]} now")
             mesh = f" (solid.mesh_file = {case.solid.mesh_file!r})" if case.solid.shape == "mesh" else ""
             raise FsiError(f"--resume {self.out}: the checkpoint was written with another solid's mesh ({moved}); "
                            f"resume with the mesh it was run with{mesh}, or start the case afresh (fsi run -o)")
         if fe and self.rank == 0 and not resume:  # (the run it continues said them)
+            extent = np.ptp(ref, axis=0)
+            size = float(np.max(extent))
             if case.solid.shape == "mesh":  # its box's narrowest side, else its diameter (a rotated strip, a ring)
                 d, simplices = fl.dim, self.structure.enclosing
-                diameter = (2 * d * enclosed_measure(ref, simplices) / boundary_measure(ref, simplices)
+                diameter = (2 * d * enclosed_measure(ref, simplices) / float(np.sum(facet_measures(ref[simplices])))
                             if simplices is not None else math.inf)
-                if not _warn_narrow(case, float(np.min(np.ptp(ref, axis=0))), "narrowest extent (its mesh file's)"):
+                if not _warn_narrow(case, float(np.min(extent)), "narrowest extent (its mesh file's)"):
                     _warn_narrow(case, diameter, f"diameter {2 * d} {'area / perimeter' if d == 2 else 'volume / surface'} "
                                                  f"(its mesh file's; a strip's: twice its width)")
-                _warn_own_mesh(case, ref, seed=self._caller_initial is None and case.solid.initial == "seed")
+                _warn_own_mesh(case, ref, size, seed=self._caller_initial is None and case.solid.initial == "seed")
             # Positions returned for displacements: u(X) = x, near X itself, so X + u is near 2 X.
             near = float(np.max(np.linalg.norm(X0 - 2 * ref, axis=1))) if callable(self._initial) else math.inf
-            size = float(np.max(np.ptp(ref, axis=0)))
             if near < 0.5 * size:
                 log.warning("%s: the initial u(X) is within %g cm of X itself (the solid's size is %g cm), so the "
                             "solid starts at X + u(X), near 2 X: u(X) is the displacement x - X of each point X, "

@@ -169,14 +169,6 @@ def enclosed_measure(X: np.ndarray, simplices) -> float:
     return math.nan if simplices is None else float(np.sum(_cones(X, simplices)[1]))
 
 
-def boundary_measure(X: np.ndarray, simplices) -> float:
-    """The boundary's length (2D) or area (3D): its segments' or triangles' sum."""
-    P = X[simplices]
-    if X.shape[1] == 2:
-        return float(np.sum(np.linalg.norm(P[:, 1] - P[:, 0], axis=1)))
-    return 0.5 * float(np.sum(np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)))
-
-
 def shape_mode(X: np.ndarray, simplices) -> float:
     """The enclosed region's quadrupole in the x1-x2 plane, (J11 - J22) / (J11 + J22), J its
     second moments about its centroid: 0 for a circle (a sphere, a cylinder along x3),

@@ -62,7 +62,7 @@ def _lattice(nv: int, k: int):
     return np.array(pts, dtype=float) / k, w
 
 
-def _measure(P):
+def facet_measures(P):
     """Length (segments) or area (triangles) of facets given their vertices P (F, nv, dim)."""
     if P.shape[1] == 2:
         return np.linalg.norm(P[:, 1] - P[:, 0], axis=1)
@@ -127,7 +127,7 @@ def sampling(X: np.ndarray, facets: np.ndarray, spacing: float):
     k = np.maximum(1, np.ceil(_longest_edge(P) / spacing - 1e-9)).astype(np.int64)
     if k.max() == 1:
         return None
-    size = _measure(P)
+    size = facet_measures(P)
     long = np.flatnonzero(k > 1)
     # Every facet gives each of its corners (markers) the lattice's corner share of its measure.
     corner = 0.5 / k if nv == 2 else 1.0 / (3.0 * k * k)

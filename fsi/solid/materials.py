@@ -82,6 +82,10 @@ class Material:
     def psi(self, F):
         return self._psi(F)
 
+    def dimension_problem(self, dim):
+        """What is wrong with this material in a ``dim``-D solid (None: nothing)."""
+        return None
+
     def __repr__(self):
         return f"{type(self).__name__}({self.name})"
 
@@ -187,12 +191,20 @@ class HolzapfelGasserOgden(Material):
                 np.linalg.norm(a, axis=1) == 0):
             raise ConfigError(f"HolzapfelGasserOgden fibres must be nonzero 2- or 3-vectors, all of one length, "
                               f"got {fibres!r}")
-        self.fibre_components = a.shape[1]  # (a 3D solid refuses 2: fsi.solid.solver)
+        self._components = a.shape[1]
         a = np.hstack([a, np.zeros((a.shape[0], 3 - a.shape[1]))])
         self.fibres = a / np.linalg.norm(a, axis=1, keepdims=True)
         self.tension_only = bool(tension_only)
         self.isochoric = bool(isochoric)
         super().__init__(modulus=self.mu)
+
+    def dimension_problem(self, dim):
+        """2-vectors in 3D would lie in the x1-x2 plane, across a fibre segment's axis: said, not
+        guessed."""
+        if dim == 3 and self._components == 2:
+            return ("the fibres of a 3D solid need 3 components, e.g. fibres = [[0, 0, 1]] along x3 (2-vectors "
+                    "would lie in the x1-x2 plane)")
+        return None
 
     def fibre_modulus(self, dim):
         """The fibres' small-strain tensile modulus at their stiffest direction n (in-plane in 2D),

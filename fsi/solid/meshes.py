@@ -343,7 +343,7 @@ def _drop_unused_nodes(gmsh, top):
     tags = gmsh.model.mesh.getNodes()[0]
     if cleared or len(tags) and tags.max() != len(tags):  # (a msh2 file's stray point leaves a gap)
         gmsh.model.mesh.renumberNodes()  # (only then: else the same partition and results as before)
-    stray = len(gmsh.model.mesh.getNodes()[0]) - len(used)
+    stray = len(tags) - len(used)  # (renumbering keeps the count)
     if stray:
         raise _Outside(f"{stray} of its nodes belong to no cell, among the cells' own; remove them")
 

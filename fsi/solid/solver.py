@@ -103,9 +103,9 @@ def _probe_material(material, msh, comm) -> tuple[float, float, np.ndarray]:
     for a rotation R: a rigid rotation would strain it, e.g. a small-strain energy of sym(F - I))."""
     name = getattr(material, "name", type(material).__name__)
     tdim = msh.topology.dim
-    if tdim == 3 and getattr(material, "fibre_components", 3) == 2:  # as a 3D case's solid.params are
-        raise ConfigError(f"material {name!r}: the fibres of a 3D solid need 3 components, e.g. fibres = "
-                          f"[[0, 0, 1]] along x3 (2-vectors would lie in the x1-x2 plane)")
+    problem = material.dimension_problem(tdim)
+    if problem:
+        raise ConfigError(f"material {name!r}: {problem}")
 
     def psi_at(value):  # psi of a constant F, as a ufl.variable (as in the forms: ufl.diff(psi, F) works)
         F = ufl.variable(fem.Constant(msh, value))
@@ -842,9 +842,10 @@ class QuasiStaticSolid:
         E = self.comm.allreduce(fem.assemble_scalar(self._energy_form), op=MPI.SUM)
         if not math.isfinite(E):
             name = getattr(self.material, "name", type(self.material).__name__)
-            raise MaterialDomainError(f"the strain energy is {E}: material {name!r}: psi is not finite somewhere in "
-                                  f"the solid, used outside its domain or at a singularity there (e.g. a log or "
-                                  f"a power of a negative number: Gent's ln(1 - (I1 - 3)/Jm) at or past its limit)")
+            raise MaterialDomainError(f"the strain energy is {E}: material {name!r}: psi is not finite somewhere "
+                                      f"in the solid, used outside its domain or at a singularity there (e.g. a log "
+                                      f"or a power of a negative number: Gent's ln(1 - (I1 - 3)/Jm) at or past its "
+                                      f"limit)")
         return E
 
     # The state is everything the next solve's result depends on, as one flat array of this
